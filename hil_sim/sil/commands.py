@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from hil_sim.metric_keys import METHODS
+from hil_sim.sil import fault_cli
 
 SCENARIOS = ("hw_merge", "intersection", "occluded_urban", "near_miss")
 
@@ -50,7 +51,14 @@ def register(sub: Any) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path)
     p.add_argument("--plots", action="store_true", help="also write OUT/plots/")
+    p.add_argument("--realtime", action="store_true", help="one process per node and one for the world, on a real "
+                   "bus, real clock (hil_sim/sil/realtime); not deterministic")
+    p.add_argument("--bus", choices=("udp_multicast", "socketcan"), default="udp_multicast",
+                   help="real-time: udp_multicast (inside vcan_setup/netns-run.sh) or socketcan (vcan0 + vcan1..N)")
+    p.add_argument("--channel", help="real-time: the cooperation bus (multicast group, or vcan0)")
+    p.add_argument("--duration", type=float, help="real-time: seconds to run (default: the scenario's own end)")
     _add_common(p)
+    fault_cli.add_arguments(p, several=False)
     p.set_defaults(func=run_sim_command)
     e = sub.add_parser("eval", help="evaluate methods over scenarios and seeds (the paper's tables)")
     e.add_argument("--scenarios", nargs="+", default=list(SCENARIOS))
@@ -59,15 +67,21 @@ def register(sub: Any) -> None:
     e.add_argument("--jobs", type=int, default=1)
     e.add_argument("--out", type=Path, default=Path("out/eval"))
     _add_common(e)
+    fault_cli.add_arguments(e, several=True)
     e.set_defaults(func=run_eval_command)
 
 
 def run_sim_command(args: argparse.Namespace) -> int:
+    if args.realtime or args.duration is not None or args.channel is not None:
+        from hil_sim.sil.realtime.command import run_realtime_command
+        return run_realtime_command(args, _options(args), _summary)
     from hil_sim.sil.runner import run_sim
     out = args.out or Path("out") / "sim" / f"{Path(args.scenario).stem}-{args.method}-{args.seed}"
     try:
-        metrics = run_sim(args.scenario, args.method, args.seed, out, _options(args), plots=args.plots)
-    except (FileNotFoundError, ValueError) as exc:
+        (name, plan), = fault_cli.conditions(args)
+        options = fault_cli.apply(_options(args), args, name, plan)
+        metrics = run_sim(args.scenario, args.method, args.seed, out, options, plots=args.plots)
+    except (FileNotFoundError, ValueError) as exc:  # a bad --faults too (FaultConfigError names the key)
         print(f"uncap sim: {exc}", file=sys.stderr)
         return 2
     print(_summary(metrics))
@@ -100,9 +114,15 @@ def _one(job: tuple[str, str, int, str, Any]) -> dict[str, Any]:
 def run_eval_command(args: argparse.Namespace) -> int:
     from hil_sim.eval_report import aggregate, table_markdown
     from hil_sim.sil.eval_plots import write_eval_plots
-    options = _options(args)
-    jobs = [(sc, m, s, str(args.out / "runs" / f"{sc}-{m}-{s}"), options)
-            for sc in args.scenarios for m in args.methods for s in _seeds(args.seeds)]
+    try:
+        conditions = fault_cli.conditions(args)
+    except ValueError as exc:
+        print(f"uncap eval: {exc}", file=sys.stderr)
+        return 2
+    runs_dir = {name: args.out / "runs" / fault_cli.slug(name) if args.faults else args.out / "runs"
+                for name, _ in conditions}
+    jobs = [(sc, m, s, str(runs_dir[name] / f"{sc}-{m}-{s}"), fault_cli.apply(_options(args), args, name, plan))
+            for name, plan in conditions for sc in args.scenarios for m in args.methods for s in _seeds(args.seeds)]
     runs: list[dict[str, Any]] = []
     t0 = time.monotonic()
     ctx = multiprocessing.get_context("spawn")
@@ -114,7 +134,9 @@ def run_eval_command(args: argparse.Namespace) -> int:
             print(f"\r[{bar:<30}] {i}/{len(jobs)} runs, {elapsed:.0f} s, last: {metrics['scenario']} "
                   f"{metrics['method']} seed {metrics['seed']}", end="", file=sys.stderr, flush=True)
     print(file=sys.stderr)
-    runs.sort(key=lambda r: (r["scenario"], METHODS.index(r["method"]), r["seed"]))
+    order = [name for name, _ in conditions]
+    runs.sort(key=lambda r: (order.index(r["faults"]) if r["faults"] in order else len(order), r["scenario"],
+                             METHODS.index(r["method"]), r["seed"]))
     results = aggregate([{k: v for k, v in r.items() if k != "details"} for r in runs])
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "results.json").write_text(json.dumps(results, indent=2) + "\n")

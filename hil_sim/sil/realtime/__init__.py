@@ -1,0 +1,15 @@
+"""Real-time fleet SIL (`uncap sim SCENARIO --realtime`): one OS process per vehicle node, the world
+in its own process, all on real buses between processes, perception input through shared memory.
+
+| file | what |
+|---|---|
+| supervisor.py | the parent: shared memory, children, start handshake, shutdown, metrics.json |
+| world_proc.py | the world process, 10 Hz on the monotonic clock |
+| node_proc.py | one VehicleNode process |
+| buses.py | which physical bus each logical bus is (udp_multicast ports, vcan<k>) |
+| publishers.py / shm_payloads.py / shm_perceivers.py | perception through shared memory |
+| tap.py | the parent's bus tap: bus.log, bandwidth, bus load |
+| metrics.py | the flat metrics from the processes' stats files |
+| spec.py | the run description and the start handshake |
+| bench.py | `uncap bench --only fleet` |
+"""

@@ -1,0 +1,48 @@
+"""`uncap sim SCENARIO --realtime ...`: argument checks and the summary line (the flags are in
+hil_sim/sil/commands.py with the rest of `uncap sim`)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any, Callable
+
+from firmware_py.can.bus import BusUnavailable
+
+
+def run_realtime_command(args: argparse.Namespace, options: Any, summary: Callable[[dict[str, Any]], str]) -> int:
+    if not args.realtime:
+        print("uncap sim: --duration and --channel are real-time options; add --realtime", file=sys.stderr)
+        return 2
+    if args.duration is not None and not args.duration > 0:
+        print(f"uncap sim: --duration must be > 0 seconds, got {args.duration}", file=sys.stderr)
+        return 2
+    if args.plots:
+        print("uncap sim: --plots is for lock-step runs (a real-time run writes metrics.json, bus.log, trace.json)",
+              file=sys.stderr)
+        return 2
+    from hil_sim.sil.realtime.supervisor import RealtimeRunError, run_realtime
+    out = args.out or Path("out") / "sim" / f"{Path(args.scenario).stem}-{args.method}-{args.seed}-rt"
+    try:
+        metrics = run_realtime(args.scenario, args.method, args.seed, out, options, interface=args.bus,
+                               channel=args.channel, duration_s=args.duration)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"uncap sim: {exc}", file=sys.stderr)
+        return 2
+    except BusUnavailable as exc:
+        print(f"uncap sim: {exc}", file=sys.stderr)
+        return 3
+    except RealtimeRunError as exc:
+        print(f"uncap sim: real-time run failed: {exc}", file=sys.stderr)
+        return 1
+    print(summary(metrics))
+    print(f"real time ({args.bus}, not deterministic): deadline misses {metrics['deadline_misses']}, "
+          f"cycle jitter p99 {metrics['cycle_jitter_p99_ms']:.2f} ms, planner p50/p99 "
+          f"{_ms(metrics['planner_latency_p50_ms'])}/{_ms(metrics['planner_latency_p99_ms'])} ms")
+    print(f"wrote {out}/metrics.json, {out}/bus.log, {out}/run.json (process logs in {out}/rt/)")
+    return 0
+
+
+def _ms(value: float | None) -> str:
+    return "--" if value is None else f"{value:.2f}"

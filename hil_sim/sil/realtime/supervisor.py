@@ -1,0 +1,169 @@
+"""`uncap sim SCENARIO --realtime`: the parent of a real-time run.
+
+It creates one shared-memory frame channel per CAV, opens its bus tap, starts the world process
+and one node process per CAV (`python -m hil_sim.sil.realtime.world_proc` / `node_proc`, logs in
+OUT/rt/), waits until every child says it is ready, gives them one start time, and waits for the
+world to end the run. Then it sends SIGTERM to each node by its PID, waits for each (SIGKILL, to
+its own children only, after `stop_timeout_s`), merges the stats files each process wrote into
+OUT/metrics.json (hil_sim/sil/realtime/metrics.py), and removes the shared memory, whatever
+happened. Real time is not deterministic: two runs with the same seed differ in timing, so in
+which cycle a node sees a frame, and so possibly in what it decides.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import subprocess
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from firmware_py.can.candump_log import CandumpWriter
+from firmware_py.perception.shm_frames import create_channel, unlink_channel
+from hil_sim.scenarios import load_scenario
+from hil_sim.sil.realtime.metrics import assemble
+from hil_sim.sil.realtime.publishers import slot_bytes
+from hil_sim.sil.realtime.spec import RtSpec, write_json_atomic
+from hil_sim.sil.realtime.tap import BusTap
+from hil_sim.world.world import World
+
+REPO = Path(__file__).resolve().parents[3]
+
+
+class RealtimeRunError(RuntimeError):
+    """A child failed to start or the run could not finish; the message names the child and its log."""
+
+
+def make_spec(scenario: str, method: str, seed: int, out_dir: Path, *, interface: str, channel: str | None,
+              options: Any, duration_s: float | None) -> RtSpec:
+    from hil_sim.sil.realtime.buses import BusMap
+    world = World.from_scenario(load_scenario(scenario, **options.params), seed)
+    cavs = world.cav_ids
+    buses = BusMap.default(interface, channel, cavs)
+    return RtSpec(scenario=scenario, method=method, seed=seed, out_dir=str(out_dir), interface=interface,
+                  channel=buses.channel, cavs=cavs, egos=tuple(world.egos), run_id=f"{os.getpid()}-{secrets.token_hex(3)}",
+                  perception=options.perception, planner=options.planner, helper_planner=options.helper_planner,
+                  model=options.model, params=dict(options.params), duration_s=duration_s,
+                  period_s=options.node.period_s)
+
+
+def _tail(path: Path, n: int = 15) -> str:
+    try:
+        return "\n".join(path.read_text(errors="replace").splitlines()[-n:])
+    except OSError:
+        return "(no log)"
+
+
+class Children:
+    """The processes this run started, by name; only these are ever signalled."""
+
+    def __init__(self, spec: RtSpec) -> None:
+        self.spec = spec
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.logs: dict[str, Path] = {}
+
+    def start(self, name: str, module: str, *args: str) -> None:
+        log = self.spec.rt_dir / f"{name}.log"
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")]))}
+        with open(log, "wb") as f:
+            self.procs[name] = subprocess.Popen([sys.executable, "-m", module, str(self.spec.rt_dir / "spec.json"), *args],
+                                                stdout=f, stderr=subprocess.STDOUT, cwd=REPO, env=env)
+        self.logs[name] = log
+
+    def failed(self) -> str | None:
+        for name, p in self.procs.items():
+            if p.poll() not in (None, 0):
+                return f"{name} (pid {p.pid}) exited with {p.returncode}; its log {self.logs[name]}:\n{_tail(self.logs[name])}"
+        return None
+
+    def wait_ready(self, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            missing = [n for n in self.procs if not (self.spec.rt_dir / f"ready-{n}").exists()]
+            if not missing:
+                return
+            if (why := self.failed()) is not None:
+                raise RealtimeRunError(f"a process failed while starting: {why}")
+            if time.monotonic() > deadline:
+                raise RealtimeRunError(f"not ready after {timeout_s:.0f} s: {', '.join(missing)} (logs in {self.spec.rt_dir})")
+            time.sleep(0.05)
+
+    def stop(self, names: list[str], timeout_s: float) -> None:
+        for name in names:
+            p = self.procs[name]
+            if p.poll() is None:
+                p.terminate()  # SIGTERM to this child's PID
+        deadline = time.monotonic() + timeout_s
+        for name in names:
+            p = self.procs[name]
+            try:
+                p.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=10)
+
+    def exit_codes(self) -> dict[str, int | None]:
+        return {name: p.poll() for name, p in self.procs.items()}
+
+
+def run_realtime(scenario: str, method: str, seed: int, out_dir: Path, options: Any, *, interface: str = "udp_multicast",
+                 channel: str | None = None, duration_s: float | None = None, ready_timeout_s: float = 300.0,
+                 stop_timeout_s: float = 30.0, start_delay_s: float = 0.5) -> dict[str, Any]:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    spec = make_spec(scenario, method, seed, out_dir, interface=interface, channel=channel, options=options,
+                     duration_s=duration_s)
+    for old in spec.rt_dir.glob("*"):
+        if old.is_file():
+            old.unlink()  # an earlier run's ready files would start this one too early
+    spec.write()
+    channels = [create_channel(spec.shm_name(a), slot_bytes(spec.perception)) for a in spec.cavs]
+    tap = BusTap(spec.buses, CandumpWriter(out_dir / "bus.log"))
+    children = Children(spec)
+    nodes = [f"node-{a}" for a in spec.cavs]
+    try:
+        tap.start()
+        children.start("world", "hil_sim.sil.realtime.world_proc")
+        for a in spec.cavs:
+            children.start(f"node-{a}", "hil_sim.sil.realtime.node_proc", str(a))
+        children.wait_ready(ready_timeout_s)
+        t_go = time.monotonic() + start_delay_s
+        tap.t_ref = t_go
+        write_json_atomic(spec.rt_dir / "go.json", {"t_go": t_go})
+        limit = (duration_s if duration_s is not None else load_scenario(scenario, **options.params).time_limit_s)
+        world = children.procs["world"]
+        end = t_go + limit * 3 + 60.0  # a world that misses every other release still ends well before this
+        while world.poll() is None:
+            if (why := children.failed()) is not None:
+                raise RealtimeRunError(f"a process failed during the run: {why}")
+            if time.monotonic() > end:
+                raise RealtimeRunError(f"the world did not end the run in {end - t_go:.0f} s")
+            time.sleep(0.05)
+        t_end = time.monotonic() - t_go
+        if world.returncode != 0:
+            raise RealtimeRunError(f"the world exited with {world.returncode}:\n{_tail(children.logs['world'])}")
+        children.stop(nodes, stop_timeout_s)
+    finally:
+        children.stop(list(children.procs), stop_timeout_s)  # no-op for those already gone
+        tap.stop()
+        for shm in channels:
+            unlink_channel(shm)
+    codes = children.exit_codes()
+    node_stats = {}
+    for a in spec.cavs:
+        path = spec.rt_dir / f"node-{a}.json"
+        if not path.exists():
+            raise RealtimeRunError(f"node {a} wrote no stats (exit {codes[f'node-{a}']}); its log:\n"
+                                   f"{_tail(children.logs[f'node-{a}'])}")
+        node_stats[a] = json.loads(path.read_text())
+    world_result = json.loads((spec.rt_dir / "world.json").read_text())
+    metrics = assemble(spec, {**world_result, "scenario": load_scenario(scenario, **options.params).name},
+                       node_stats, tap.stats(t_end), codes)
+    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    (out_dir / "run.json").write_text(json.dumps({
+        "scenario": scenario, "method": method, "seed": seed, "mode": "realtime", "deterministic": False,
+        "bus_map": spec.buses.describe(), "spec": asdict(spec)}, indent=2) + "\n")
+    return metrics
