@@ -24,6 +24,7 @@ from firmware_py.model_worker import ModelWorker, WorkerSpec
 from firmware_py.planning.config import PlannerConfig, PlannerKind
 from firmware_py.planning.decision_points import DecisionPoints
 from firmware_py.planning.llm import ModelUnavailable, resolve_model
+from firmware_py.planning.merge_progress import MergeProgress
 from firmware_py.planning.planner import PlanOutcome
 from firmware_py.planning.rules import RulesPlanner, evaluate, shield, to_decision
 from firmware_py.planning.scene import PlanningScene, from_cycle
@@ -42,6 +43,7 @@ class AsyncLlmPlanner:
                  max_result_age_s: float = 4.0, hang_timeout_s: float = 15.0, start_timeout_s: float = 120.0) -> None:
         self.config = config
         self.rules_planner = RulesPlanner(config.rules, config.targets, config.ego_address)
+        self.progress = MergeProgress()  # the rules' memory of a merge begun (stamped on every scene)
         self.points = DecisionPoints(config.decision_points, config.semantic, config.rules)
         self.request_deadline_s, self.max_result_age_s = request_deadline_s, max_result_age_s
         self.fallback_reason = ""
@@ -72,7 +74,7 @@ class AsyncLlmPlanner:
 
     def decide(self, inputs: CycleInputs, scene: Any) -> Decision:
         t = inputs.t_s
-        s = from_cycle(inputs, scene, self.config.ego_address)
+        s = self.progress.update(from_cycle(inputs, scene, self.config.ego_address))
         if self.worker is not None:
             self._collect(t)
             self._maybe_query(t, s)

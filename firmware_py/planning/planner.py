@@ -34,6 +34,7 @@ from firmware_py.planning.llm import (
     ModelUnavailable,
     resolve_model,
 )
+from firmware_py.planning.merge_progress import MergeProgress
 from firmware_py.planning.pmi import decide_with_pmi
 from firmware_py.planning.prompts import PromptError, Prompts
 from firmware_py.planning.rules import (
@@ -156,6 +157,7 @@ class LlmPlanner:
         self.errors = 0  # decisions the rules made because scoring failed
         self.latency = SampleWindow()
         self.last: PlanOutcome | None = None
+        self.progress = MergeProgress()  # the rules' memory of a merge begun (stamped on every scene)
 
     def distribution(self, scene: PlanningScene) -> dict[Action, float]:
         actions = action_set(scene.zone)
@@ -214,7 +216,7 @@ class LlmPlanner:
         return self.last
 
     def decide(self, inputs: CycleInputs, scene: Any) -> Decision:
-        return self.plan(from_cycle(inputs, scene, self.config.ego_address)).decision
+        return self.plan(self.progress.update(from_cycle(inputs, scene, self.config.ego_address))).decision
 
     def stats(self) -> dict[str, Any]:
         return {"decisions": self.decisions, "overrides": self.overrides, "errors": self.errors,

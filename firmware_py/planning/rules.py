@@ -19,6 +19,14 @@ Admissible actions per zone (the rest are out, with a reason):
     INTERSECTION  go: no conflict and no slow/stop demand; yield: always
     MERGE         merge: clear target gap and no stop demand; no merge: no stop demand
 
+Merge commitment: once the ego's centre is `merge_commit_m` past the hold line (by
+`PlanningScene.past_hold_m` from `merge_progress`), its body is over the target lane, and giving
+up the merge (stopping) would leave it standing in the path of the traffic behind it. Then road
+users clearly behind the ego no longer block the merge (those alongside or ahead still do, and a
+stop demand still stops), no merge is out, and merge speeds up towards the speed of the traffic
+closing from behind (`merge_commit_accel_mps2`, at most `merge_commit_max_speed_mps`). Before
+that point a merge may still be given up. Without `past_hold_m` (a single scene) nothing is committed.
+
 When nothing in the zone's set is admissible (a stop demand while merging), the rules' escape
 action STOP is executed. Under a slow demand, merge and no merge keep their lane choice but take
 the slow-down speed targets. The rules' own choice (the label) is the least restrictive admissible
@@ -43,6 +51,7 @@ from firmware_py.planning.geometry import (
     time_to_point,
     to_ego_frame,
 )
+from firmware_py.planning.merge_progress import MergeProgress
 from firmware_py.planning.scene import PlanningScene, from_cycle
 from firmware_py.stages import CycleInputs, Decision
 
@@ -77,6 +86,9 @@ class RulesConfig:
     merge_pullaway_mps: float = 6.0
     merge_conflict_offset_m: float = 20.0  # merge point past the zone entry (where ramp and lane overlap)
     merge_conflict_radius_m: float = 2.1  # a path passing closer than this crosses the merge point
+    merge_commit_m: float = 10.0  # ego centre this far past the hold line: its body is over the target lane
+    merge_commit_accel_mps2: float = 3.0  # a committed merge speeds up at this (the vehicle's limit)
+    merge_commit_max_speed_mps: float = 30.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -88,6 +100,8 @@ class RuleVerdict:
     reasons: Mapping[Action, str] = field(default_factory=dict)  # why each excluded action is out
     longitudinal: Longitudinal = Longitudinal.FREE
     merge_side: LaneChange = LaneChange.NONE
+    committed: bool = False  # a merge past the point of no return (see the module docstring)
+    merge_target: tuple[float, float] | None = None  # committed merge: (speed, accel) to match the traffic behind
 
     @property
     def label(self) -> Action:
@@ -122,13 +136,49 @@ def is_crossing(scene: PlanningScene, obj: PerceivedObject, config: RulesConfig)
     return config.crossing_min_deg <= off <= config.crossing_max_deg
 
 
-def merge_gap_problem(scene: PlanningScene, side: LaneChange, config: RulesConfig) -> str | None:
-    """Why the target lane has no clear gap, or None when it has one."""
+def clearly_behind(scene: PlanningScene, obj: PerceivedObject, config: RulesConfig) -> bool:
+    """The object's front is behind the ego's rear (along the ego heading)."""
+    return to_ego_frame(scene.ego, obj).s_m + obj.length_m / 2 < -config.ego_length_m / 2
+
+
+def merge_committed(scene: PlanningScene, config: RulesConfig) -> bool:
+    """Far enough past the hold line that the ego is over the target lane (see the module docstring)."""
+    if scene.zone is not Zone.MERGE or scene.past_hold_m is None:
+        return False
+    return scene.past_hold_m >= config.merge_commit_m
+
+
+def rear_traffic_speed(scene: PlanningScene, config: RulesConfig) -> float | None:
+    """Fastest road user closing from behind on a path through the ego's place (None if none)."""
+    ego = scene.ego
+    fastest = None
+    for obj in scene.objects:
+        if scene.is_ego(obj) and obj.source is None:
+            continue
+        f = to_ego_frame(ego, obj)
+        if not clearly_behind(scene, obj, config) or abs(math.degrees(f.heading_diff_rad)) > 45.0:
+            continue
+        if obj.speed_mps <= ego.speed_mps:
+            continue
+        ux, uy = math.cos(obj.yaw_rad), math.sin(obj.yaw_rad)
+        miss = abs((ego.x_m - obj.x_m) * uy - (ego.y_m - obj.y_m) * ux)
+        if miss < config.lane_width_m:
+            fastest = obj.speed_mps if fastest is None else max(fastest, obj.speed_mps)
+    return fastest
+
+
+def merge_gap_problem(scene: PlanningScene, side: LaneChange, config: RulesConfig,
+                      ignore_behind: bool = False) -> str | None:
+    """Why the target lane has no clear gap, or None when it has one.
+
+    `ignore_behind`: road users clearly behind the ego do not count (a committed merge)."""
     target = 1 if side is LaneChange.LEFT else -1
     v_ego = max(scene.ego.speed_mps, 0.0)
     for obj in scene.objects:
         f = to_ego_frame(scene.ego, obj)
         if lane_offset(f.l_m, config.lane_width_m) != target:
+            continue
+        if ignore_behind and clearly_behind(scene, obj, config):
             continue
         gap = abs(f.s_m) - (obj.length_m + config.ego_length_m) / 2
         follower_v = v_ego if f.s_m >= 0 else max(f.vs_mps, 0.0)
@@ -139,7 +189,7 @@ def merge_gap_problem(scene: PlanningScene, side: LaneChange, config: RulesConfi
     return None
 
 
-def merge_arrival_problem(scene: PlanningScene, config: RulesConfig) -> str | None:
+def merge_arrival_problem(scene: PlanningScene, config: RulesConfig, ignore_behind: bool = False) -> str | None:
     """Traffic that reaches the merge conflict point close to the ego's own arrival there.
 
     Needed besides the lane-gap check because on an on-ramp the target lane is neither beside the
@@ -148,10 +198,15 @@ def merge_arrival_problem(scene: PlanningScene, config: RulesConfig) -> str | No
     moves towards that point in roughly the ego's direction and its path passes within
     `merge_conflict_radius_m` of it; it conflicts if the two arrival times are closer than the merge time gap plus
     the time the object needs to cover the minimum gap. A standing ego is taken to pull away at no
-    less than `merge_pullaway_mps` on average, so a stop does not make every arrival look distant."""
+    less than `merge_pullaway_mps` on average, so a stop does not make every arrival look distant.
+    Past the hold line the point stays where it is (`past_hold_m` driven since); once the ego is at
+    or past it, nobody arrives there after the ego any more. `ignore_behind`: road users clearly
+    behind the ego do not count (a committed merge)."""
     if scene.goal is None:
         return None
-    ahead = scene.goal.zone_distance_m + config.merge_conflict_offset_m
+    ahead = scene.goal.zone_distance_m + config.merge_conflict_offset_m - (scene.past_hold_m or 0.0)
+    if ahead <= 0.0:
+        return None
     cx = scene.ego.x_m + ahead * math.cos(scene.ego.heading_rad)
     cy = scene.ego.y_m + ahead * math.sin(scene.ego.heading_rad)
     t_ego = ahead / max(scene.ego.speed_mps, config.merge_pullaway_mps)
@@ -165,6 +220,8 @@ def merge_arrival_problem(scene: PlanningScene, config: RulesConfig) -> str | No
         along = (cx - obj.x_m) * ux + (cy - obj.y_m) * uy
         miss = abs((cx - obj.x_m) * uy - (cy - obj.y_m) * ux)
         if along <= -obj.length_m or miss > config.merge_conflict_radius_m:
+            continue
+        if ignore_behind and clearly_behind(scene, obj, config):
             continue
         t_obj = max(along, 0.0) / obj.speed_mps
         margin = config.merge_time_gap_s + config.merge_min_gap_m / obj.speed_mps
@@ -225,17 +282,25 @@ def evaluate(scene: PlanningScene, config: RulesConfig | None = None) -> RuleVer
     demand, demand_why = longitudinal_demand(scene, config)
     out: dict[Action, str] = {}
     side = LaneChange.NONE
+    committed, merge_target = False, None
     if zone is Zone.MERGE:
         side = merge_side(scene, config)
-        gap = merge_gap_problem(scene, side, config)
+        committed = merge_committed(scene, config)
+        gap = merge_gap_problem(scene, side, config, ignore_behind=committed)
         if gap is not None:
             out[Action.MERGE] = gap
-        arrival = merge_arrival_problem(scene, config)
+        arrival = merge_arrival_problem(scene, config, ignore_behind=committed)
         if arrival is not None:
             out.setdefault(Action.MERGE, arrival)
         if demand is Longitudinal.STOP:
             out.setdefault(Action.MERGE, demand_why)
             out[Action.NO_MERGE] = demand_why
+        if committed and Action.MERGE not in out:
+            out[Action.NO_MERGE] = (f"committed: {scene.past_hold_m:.1f} m past the hold line at "
+                                    f"{scene.ego.speed_mps:.1f} m/s, stopping would leave the ego in the target lane")
+            rear = rear_traffic_speed(scene, config)
+            if rear is not None:
+                merge_target = (min(rear, config.merge_commit_max_speed_mps), config.merge_commit_accel_mps2)
     elif zone is Zone.INTERSECTION:
         conflict = crossing_conflict(scene, config)
         if conflict is not None:
@@ -250,7 +315,7 @@ def evaluate(scene: PlanningScene, config: RulesConfig | None = None) -> RuleVer
     admissible = tuple(a for a in actions if a not in out)
     return RuleVerdict(zone=zone, action_set=actions, admissible=admissible,
                        escape=None if admissible else Action.STOP, reasons=out, longitudinal=demand,
-                       merge_side=side)
+                       merge_side=side, committed=committed, merge_target=merge_target)
 
 
 @dataclass(frozen=True, slots=True)
@@ -287,6 +352,9 @@ def to_decision(action: Action, scene: PlanningScene, verdict: RuleVerdict, targ
     if verdict.longitudinal is Longitudinal.SLOW and action in (Action.MERGE, Action.NO_MERGE):
         speed, accel, _ = targets.targets(Action.SLOW_DOWN, scene.ego.speed_mps, verdict.merge_side)
         return dataclasses.replace(d, target_speed_mps=speed, target_accel_mps2=accel)
+    if action is Action.MERGE and verdict.merge_target is not None and verdict.merge_target[0] > d.target_speed_mps:
+        # a committed merge with traffic closing from behind: get up to its speed
+        return dataclasses.replace(d, target_speed_mps=verdict.merge_target[0], target_accel_mps2=verdict.merge_target[1])
     return d
 
 
@@ -302,9 +370,10 @@ class RulesPlanner:
         self.rules, self.targets, self.ego_address = rules, targets, ego_address
         self.reason = reason  # why this planner runs instead of a model (empty when chosen on purpose)
         self.last_verdict: RuleVerdict | None = None
+        self.progress = MergeProgress()
 
     def decide(self, inputs: CycleInputs, scene: Any) -> Decision:
-        return self.decide_scene(from_cycle(inputs, scene, self.ego_address))
+        return self.decide_scene(self.progress.update(from_cycle(inputs, scene, self.ego_address)))
 
     def decide_scene(self, scene: PlanningScene) -> Decision:
         verdict = evaluate(scene, self.rules)

@@ -25,6 +25,7 @@ class PlanningScene:
     objects: tuple[PerceivedObject, ...]
     ego_address: int | None  # None: sources are unknown, every object counts as the ego's
     t_s: float = 0.0
+    past_hold_m: float | None = None  # driven past the merge zone's hold line (merge_progress); None: unknown / before it
 
     @property
     def zone(self) -> Zone:
