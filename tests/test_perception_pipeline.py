@@ -40,9 +40,15 @@ def test_onnx_model_to_perceived_objects(tmp_path):
     perception = CameraPerception(detector, CAM, cal, Tracker())
     img = np.zeros((600, 800, 3), np.uint8)
     assert perception.perceive(img, pose, 0.0, source=0x12) == []  # first sighting: tentative
-    (obj,) = perception.perceive(img, pose, 0.1, source=0x12)
+    # 20 m off its positions have about 1.2 m of modelled error: it is reported once its speed settles
+    k, objs = 1, perception.perceive(img, pose, 0.1, source=0x12)
+    while not objs and k < 10:
+        k += 1
+        objs = perception.perceive(img, pose, 0.1 * k, source=0x12)
+    (obj,) = objs
+    assert 2 < k < 10 and perception.tracker.snapshots()[0].settled
     assert isinstance(obj, PerceivedObject)
-    assert obj.object_id == 1 and obj.source == 0x12 and obj.t_observed_s == 0.1 and obj.top_class == 0
+    assert obj.object_id == 1 and obj.source == 0x12 and obj.t_observed_s == 0.1 * k and obj.top_class == 0
     assert math.dist(obj.xy_m, centre) < 0.05
     assert obj.class_conf == pytest.approx(conf, abs=1e-6)
     assert obj.u_p == cal.uncertainty(obj.class_conf) == pytest.approx(5 / 61)

@@ -129,3 +129,44 @@ def test_to_perceived():
     assert obj.object_id == 1 and obj.source == 0x21 and obj.u_p == 0.12 and obj.top_class == 0
     assert (obj.length_m, obj.width_m) == (4.5, 1.8) and obj.t_observed_s == pytest.approx(0.4)
     assert obj.speed_mps == pytest.approx(10.0, rel=0.2)
+
+
+def _first_report(config, std_m, seed, speed=25.0):
+    """The first reported snapshot of a car driving east at `speed` with noisy positions."""
+    rng = np.random.default_rng(seed)
+    tracker = Tracker(config)
+    for k in range(40):
+        t = k * DT
+        out = tracker.update([meas(20.0 + speed * t + rng.normal(0, std_m), 5.0 + rng.normal(0, std_m), std=std_m)], t)
+        if out:
+            return out[0]
+    raise AssertionError("never reported")
+
+
+@pytest.mark.parametrize("std_m", [1.0, 2.0])
+def test_first_reported_speed_is_not_pulled_towards_zero(std_m):
+    # The fault: a track starts at zero velocity (0 +- 10 m/s before), so with noisy positions its
+    # second hit reported a 25 m/s car at 10 m/s (1 m noise) or 5 m/s (2 m). Now: a wider prior, and
+    # reported only once its speed has settled; it is near 25.
+    legacy = TrackerConfig(init_speed_std_mps=10.0, report_max_speed_std_mps=None)
+    early = [_first_report(legacy, std_m, s).speed_mps for s in range(40)]
+    assert np.mean(early) < 15.0  # what the legacy setting does: shows the test can fail
+    firsts = [_first_report(TrackerConfig(), std_m, s) for s in range(40)]
+    assert all(f.settled and f.speed_std_mps <= 4.0 for f in firsts)
+    assert np.mean([f.speed_mps for f in firsts]) == pytest.approx(25.0, rel=0.2)
+    assert np.median([f.hits for f in firsts]) > 2  # the price: it waits for more hits
+
+
+def test_precise_positions_are_reported_on_the_second_hit():
+    tracker = Tracker()
+    assert tracker.update([meas(10.0, 0.0, std=0.2)], 0.0) == []
+    (tr,) = tracker.update([meas(11.0, 0.0, std=0.2)], 0.1)
+    assert tr.settled and tr.hits == 2 and tr.speed_std_mps <= 4.0
+
+
+def test_unsettled_track_is_confirmed_but_not_reported():
+    tracker = Tracker()
+    tracker.update([meas(40.0, 0.0, std=3.0)], 0.0)
+    assert tracker.update([meas(42.0, 0.0, std=3.0)], 0.1) == []
+    (tr,) = tracker.snapshots()
+    assert tr.confirmed and tr.track_id == 1 and not tr.settled and tr.speed_std_mps > 4.0

@@ -73,7 +73,7 @@ class LocatedObject:
 
 @dataclass(frozen=True, slots=True)
 class LocalizerConfig:
-    pixel_std_px: float = 1.5
+    pixel_std_px: float = 1.0  # fitted: the median squared Mahalanobis error of detections on renders
     min_depression_rad: float = math.radians(0.5)
     max_ground_range_m: float = 120.0
     max_range_m: float = 150.0  # beyond this a detection is not placed at all

@@ -13,6 +13,18 @@ only then gets an id (ids count from 1 and are never reused); it is dropped at i
 confirmed track is kept, coasting, until it has gone `max_coast_s` without a hit. Classes do not
 gate the assignment (a car's top class may flip to truck between frames).
 
+A confirmed track is reported (returned by `update`) once it has *settled*: its speed standard
+deviation at a hit has come down to `report_max_speed_std_mps` (4 m/s; it stays settled after).
+Why: a track starts at zero velocity, `init_speed_std_mps` either way, so its first velocities
+are pulled towards zero, the more so the noisier its positions are. With the former prior of
+10 m/s, 1 m of position noise had a 25 m/s car reported at about 10 m/s on its second hit, 2 m of
+noise (a car some 40 m off) at about 5 m/s; with 20 m/s and reported once settled, at about 25 and
+24 m/s (tests/test_perception_tracker.py). A planner that times a merge by the other car's speed
+is misled by the early, low figure. The price is latency where positions are noisy: on rendered
+sequences (models/detector/localization_error.py) the first report of a road user comes a median
+of 3 frames after its first detection instead of 1, and more of the briefly seen, far ones are
+never reported. `snapshots()` shows every confirmed track, settled or not.
+
 Reported per confirmed track: the filter's state at its last hit (so that position and
 `t_observed_s` agree; the receiver can extrapolate with speed and yaw); heading from the velocity
 when it is known to be moving (speed above `moving_speed_mps` and above twice its own standard
@@ -42,13 +54,16 @@ _BIG = 1e12
 @dataclass(frozen=True, slots=True)
 class TrackerConfig:
     accel_std_mps2: float = 2.0
-    init_speed_std_mps: float = 10.0
+    init_speed_std_mps: float = 20.0  # road speeds: a prior of 0 +- 10 m/s pulled 28 m/s cars down
     gate_chi2: float = 25.0  # about 5 sigma: the measurement covariance is a model, not a fact
     max_gate_m: float = 8.0
     confirm_hits: int = 2
     max_coast_s: float = 0.5
     class_ema_alpha: float = 0.5
     moving_speed_mps: float = 0.5
+    # A confirmed track is reported only once its speed standard deviation (from the filter's
+    # covariance at its last hit) has come down to this; None reports every confirmed track.
+    report_max_speed_std_mps: float | None = 4.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -66,10 +81,13 @@ class TrackSnapshot:
     hits: int
     confirmed: bool
     pos_std_m: float  # sqrt of the mean of the position variances at the last hit
+    speed_std_mps: float  # sqrt of the mean of the velocity variances at the last hit
+    settled: bool  # its speed std has come down to `report_max_speed_std_mps` (once settled, stays so)
 
 
 class _Track:
-    __slots__ = ("P", "P_hit", "class_conf", "confirmed", "heading", "hits", "t_last_hit", "track_id", "x", "x_hit")
+    __slots__ = ("P", "P_hit", "class_conf", "confirmed", "heading", "hits", "settled", "t_last_hit", "track_id", "x",
+                 "x_hit")
 
     def __init__(self, m: LocatedObject, t_s: float, init_speed_std: float) -> None:
         self.track_id = 0
@@ -83,6 +101,10 @@ class _Track:
         self.t_last_hit = t_s
         self.heading = m.yaw_hint_rad
         self.confirmed = False
+        self.settled = False
+
+    def speed_std(self) -> float:
+        return math.sqrt(0.5 * (self.P_hit[2, 2] + self.P_hit[3, 3]))
 
 
 class Tracker:
@@ -93,7 +115,7 @@ class Tracker:
         self._next_id = 1
 
     def update(self, measurements: Sequence[LocatedObject], t_s: float) -> list[TrackSnapshot]:
-        """Take this frame's measurements at `t_s`; return the confirmed tracks."""
+        """Take this frame's measurements at `t_s`; return the confirmed tracks that are reported."""
         cfg = self.config
         if self._t_s is not None and t_s < self._t_s:
             raise ValueError(f"tracker time went backwards: {t_s} s after {self._t_s} s")
@@ -113,14 +135,18 @@ class Tracker:
         for mi, m in enumerate(measurements):
             if mi not in matched_m:
                 kept.append(_Track(m, t_s, cfg.init_speed_std_mps))
+        limit = cfg.report_max_speed_std_mps
         for tr in kept:
             if not tr.confirmed and tr.hits >= cfg.confirm_hits:
                 tr.confirmed, tr.track_id = True, self._next_id
                 self._next_id += 1
+            if tr.confirmed and not tr.settled and (limit is None or tr.speed_std() <= limit):
+                tr.settled = True
         self._tracks = kept
-        return self.snapshots()
+        return [self._snapshot(tr) for tr in kept if tr.confirmed and tr.settled]
 
     def snapshots(self, include_tentative: bool = False) -> list[TrackSnapshot]:
+        """Every confirmed track, settled or not (and the tentative ones if asked)."""
         return [self._snapshot(tr) for tr in self._tracks if tr.confirmed or include_tentative]
 
     def _predict(self, tr: _Track, dt: float) -> None:
@@ -180,7 +206,8 @@ class Tracker:
         return TrackSnapshot(track_id=tr.track_id, x_m=float(x[0]), y_m=float(x[1]), vx_mps=float(x[2]),
                              vy_mps=float(x[3]), speed_mps=float(math.hypot(x[2], x[3])), heading_rad=tr.heading,
                              class_conf=conf, top_class=top, t_last_hit_s=tr.t_last_hit, hits=tr.hits,
-                             confirmed=tr.confirmed, pos_std_m=float(math.sqrt(0.5 * (tr.P_hit[0, 0] + tr.P_hit[1, 1]))))
+                             confirmed=tr.confirmed, pos_std_m=float(math.sqrt(0.5 * (tr.P_hit[0, 0] + tr.P_hit[1, 1]))),
+                             speed_std_mps=tr.speed_std(), settled=tr.settled)
 
 
 def to_perceived(snap: TrackSnapshot, u_p: float, source: int,
