@@ -170,3 +170,10 @@ def test_unsettled_track_is_confirmed_but_not_reported():
     assert tracker.update([meas(42.0, 0.0, std=3.0)], 0.1) == []
     (tr,) = tracker.snapshots()
     assert tr.confirmed and tr.track_id == 1 and not tr.settled and tr.speed_std_mps > 4.0
+
+
+def test_report_after_hits_reports_an_unsettled_track():
+    tracker = Tracker(TrackerConfig(report_after_hits=4))
+    out = [tracker.update([meas(40.0 + 0.1 * k, 0.0, std=3.0)], k * DT) for k in range(4)]
+    assert [len(o) for o in out] == [0, 0, 0, 1]
+    assert out[-1][0].settled and out[-1][0].speed_std_mps > 4.0 and out[-1][0].hits == 4

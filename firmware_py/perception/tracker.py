@@ -64,6 +64,8 @@ class TrackerConfig:
     # A confirmed track is reported only once its speed standard deviation (from the filter's
     # covariance at its last hit) has come down to this; None reports every confirmed track.
     report_max_speed_std_mps: float | None = 4.0
+    # ... or once it has had this many hits, settled or not (far objects settle slowly); None: never.
+    report_after_hits: int | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -140,7 +142,9 @@ class Tracker:
             if not tr.confirmed and tr.hits >= cfg.confirm_hits:
                 tr.confirmed, tr.track_id = True, self._next_id
                 self._next_id += 1
-            if tr.confirmed and not tr.settled and (limit is None or tr.speed_std() <= limit):
+            if tr.confirmed and not tr.settled and (limit is None or tr.speed_std() <= limit
+                                                    or cfg.report_after_hits is not None
+                                                    and tr.hits >= cfg.report_after_hits):
                 tr.settled = True
         self._tracks = kept
         return [self._snapshot(tr) for tr in kept if tr.confirmed and tr.settled]

@@ -84,7 +84,7 @@ def _parse_variant(text: str) -> tuple[str, Variant]:
         key, _, val = kv.partition("=")
         if key not in tf | lf:
             raise SystemExit(f"--variant {text!r}: neither TrackerConfig nor LocalizerConfig has a field {key!r}")
-        value = None if val == "none" else (int(val) if key == "confirm_hits" else float(val))
+        value = None if val == "none" else (int(val) if key in ("confirm_hits", "report_after_hits") else float(val))
         (tv if key in tf else lv)[key] = value
     return name, Variant(TrackerConfig(**tv), LocalizerConfig(**lv))
 
