@@ -36,7 +36,8 @@ REALTIME_CAVS = (2, 4, 8)
 def _short_fleet(folder: Path, sim_s: float) -> Path:
     doc = yaml.safe_load((SCENARIO_DIR / "fleet.yaml").read_text())
     doc["time_limit_s"] = sim_s
-    path = folder / "fleet_short.yaml"
+    path = folder / "short" / "fleet.yaml"  # a scenario file is named after its scenario
+    path.parent.mkdir(exist_ok=True)
     path.write_text(yaml.safe_dump(doc))
     return path
 

@@ -120,11 +120,14 @@ def run_realtime(scenario: str, method: str, seed: int, out_dir: Path, options: 
         if old.is_file():
             old.unlink()  # an earlier run's ready files would start this one too early
     spec.write()
-    channels = [create_channel(spec.shm_name(a), slot_bytes(spec.perception)) for a in spec.cavs]
-    tap = BusTap(spec.buses, CandumpWriter(out_dir / "bus.log"))
+    channels = []
+    tap: BusTap | None = None
     children = Children(spec)
     nodes = [f"node-{a}" for a in spec.cavs]
     try:
+        for a in spec.cavs:
+            channels.append(create_channel(spec.shm_name(a), slot_bytes(spec.perception)))
+        tap = BusTap(spec.buses, CandumpWriter(out_dir / "bus.log"))
         tap.start()
         children.start("world", "hil_sim.sil.realtime.world_proc")
         for a in spec.cavs:
@@ -148,7 +151,8 @@ def run_realtime(scenario: str, method: str, seed: int, out_dir: Path, options: 
         children.stop(nodes, stop_timeout_s)
     finally:
         children.stop(list(children.procs), stop_timeout_s)  # no-op for those already gone
-        tap.stop()
+        if tap is not None:
+            tap.stop()
         for shm in channels:
             unlink_channel(shm)
     codes = children.exit_codes()
@@ -161,7 +165,7 @@ def run_realtime(scenario: str, method: str, seed: int, out_dir: Path, options: 
         node_stats[a] = json.loads(path.read_text())
     world_result = json.loads((spec.rt_dir / "world.json").read_text())
     metrics = assemble(spec, {**world_result, "scenario": load_scenario(scenario, **options.params).name},
-                       node_stats, tap.stats(t_end), codes)
+                       node_stats, tap.stats(t_end), codes)  # type: ignore[union-attr]
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     (out_dir / "run.json").write_text(json.dumps({
         "scenario": scenario, "method": method, "seed": seed, "mode": "realtime", "deterministic": False,
