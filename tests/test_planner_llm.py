@@ -124,9 +124,28 @@ def test_multi_token_continuation_matches_step_by_step_scoring(gemma: LlmPlanner
 
 
 def test_optional_reason_is_one_line(gemma: LlmPlanner) -> None:
+    scene = merge_scene((EGO, 40.0, -3.5, 15.0))
+    before = gemma.plan(scene)
+    assert before.reason is None  # off by default: it costs tokens
     planner = LlmPlanner(PlannerConfig(ego_address=EGO, reason=True, reason_max_tokens=12), scorer=gemma.scorer)
-    out = planner.plan(merge_scene((EGO, 40.0, -3.5, 15.0)))
-    assert isinstance(out.reason, str) and "\n" not in out.reason
+    out = planner.plan(scene)
+    assert isinstance(out.reason, str) and out.reason.strip() and "\n" not in out.reason
+    assert out.probs == before.probs  # the reason comes after the scoring and does not change it
+    assert gemma.plan(scene).probs == before.probs  # nor the next decision (the cache is cut back)
+
+
+def test_the_evaluated_prefix_is_kept_across_actions_and_decisions(gemma: LlmPlanner) -> None:
+    model: GgufModel = gemma.scorer.model  # type: ignore[attr-defined]
+    scene = merge_scene((EGO, 40.0, -3.5, 15.0))
+    gemma.plan(scene)
+    prompt = gemma.scorer.prompts.build(scene)  # type: ignore[attr-defined]
+    prefix_tokens = len(model.tokenize(prompt.prefix, bos=True))
+    before = model.evaluated_tokens
+    again = merge_scene((EGO, 35.0, -3.5, 15.0))  # another scene of the same zone: only its suffix is new
+    gemma.plan(again)
+    evaluated = model.evaluated_tokens - before
+    total = gemma.scorer.last_prompt_tokens  # type: ignore[attr-defined]
+    assert prefix_tokens > 50 and evaluated < total - prefix_tokens + 4  # suffix + the continuation tokens
 
 
 def test_prompt_too_long_for_the_context_falls_back_to_the_rules_for_that_decision() -> None:

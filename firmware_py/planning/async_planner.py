@@ -10,7 +10,9 @@ intention change asks at once: the queued request makes the running one stale), 
 * otherwise the rules planner's decision.
 
 Without a model (file missing, package absent) it is the rules planner from the start, with the
-reason in `fallback_reason` and in the log. Time is data: `inputs.t_s` is the caller's clock.
+reason in `fallback_reason` and in the log; a worker that turns out to have no model (a worker
+given from outside, whose `worker_entry.init` found none) is closed at its first answer, with
+the same result. Time is data: `inputs.t_s` is the caller's clock.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from firmware_py.planning.merge_progress import MergeProgress
 from firmware_py.planning.planner import PlanOutcome
 from firmware_py.planning.rules import RulesPlanner, evaluate, shield, to_decision
 from firmware_py.planning.scene import PlanningScene, from_cycle
-from firmware_py.planning.worker_entry import PlanRequest
+from firmware_py.planning.worker_entry import MODEL_UNAVAILABLE, PlanRequest
 from firmware_py.stages import CycleInputs, Decision
 
 log = logging.getLogger(__name__)
@@ -87,11 +89,23 @@ class AsyncLlmPlanner:
                 self._outstanding = None
             if result.error is None and isinstance(result.value, PlanOutcome):
                 self.last, self._last_t = result.value, result.submitted_at
+            elif result.error is not None and result.error.startswith(MODEL_UNAVAILABLE):
+                self._give_up_model(result.error.split(": ", 1)[-1])
+                return
         if self._outstanding is not None and t > self._outstanding[1]:
             self._outstanding = None  # late or lost: the worker dropped it
 
+    def _give_up_model(self, reason: str) -> None:
+        """The worker has no model (worker_entry.Unavailable): the rules planner from now on."""
+        self.fallback_reason = reason
+        log.warning("%s", reason)
+        if self.worker is not None:
+            self.worker.close()
+        self.worker, self._outstanding, self.last = None, None, None
+
     def _maybe_query(self, t: float, scene: PlanningScene) -> None:
-        assert self.worker is not None
+        if self.worker is None:
+            return
         reason = self.points.due(t, scene)
         if reason is None or (self._outstanding is not None and reason not in _URGENT):
             return
@@ -126,6 +140,12 @@ class AsyncLlmPlanner:
         if not self.worker.ready:
             return WorkerState.RESTARTING
         return WorkerState.BUSY if self._outstanding is not None else WorkerState.OK
+
+    def metrics(self) -> dict[str, Any]:
+        """The node's stage metrics: how the decisions were made, and why not by the model if not."""
+        return {"kind": "llm", "model": self.config.model, "fallback_reason": self.fallback_reason,
+                "model_cycles": self.model_cycles, "rules_cycles": self.rules_cycles,
+                "override_cycles": self.override_cycles, "queries": dict(self.points.counts)}
 
     def worker_stats(self) -> dict[str, Any]:
         stats = self.worker.stats() if self.worker is not None else {}

@@ -335,7 +335,9 @@ class ContinuationScorer:
         return Continuations(tuple(out), len(target), m.evaluated_tokens - before)
 
     def generate_line(self, text: str, max_tokens: int) -> str:
-        """Greedy text after the last scored prompt plus `text`, up to a newline (the optional reason)."""
+        """Greedy text after the last scored prompt plus `text`, up to a newline (the optional reason).
+
+        Newlines before the first word are skipped (they would end an empty line)."""
         m = self.model
         m.feed(m.tokenize(text, bos=False))
         out = b""
@@ -344,9 +346,9 @@ class ContinuationScorer:
             if m.is_end(tok):
                 break
             piece = m.piece(tok)
-            if b"\n" in piece:
+            if b"\n" in piece and out.strip():
                 out += piece.split(b"\n", 1)[0]
                 break
-            out += piece
+            out += piece.replace(b"\n", b" ")
             m.feed([tok])
         return out.decode("utf-8", "replace").strip()

@@ -91,7 +91,9 @@ class LlmSceneScorer:
         prompt = self.prompts.build(scene)
         self.scorer.new_decision()  # the reason does not depend on what was scored before
         self.scorer.score(prompt.prefix, prompt.suffix, [" " + ACTION_WORDS[action]])
-        return self.scorer.generate_line(f" {ACTION_WORDS[action]}\nreason:", self.reason_max_tokens)
+        # ", because" rather than a "reason:" line: after "reason:" Gemma 3 270M's greedy first token is a
+        # newline (an empty reason); after ", because" it writes the clause.
+        return self.scorer.generate_line(f" {ACTION_WORDS[action]}, because", self.reason_max_tokens)
 
 
 def normalise(log_scores: Sequence[float], temperature: float) -> list[float]:

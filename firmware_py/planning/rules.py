@@ -375,6 +375,10 @@ class RulesPlanner:
     def decide(self, inputs: CycleInputs, scene: Any) -> Decision:
         return self.decide_scene(self.progress.update(from_cycle(inputs, scene, self.ego_address)))
 
+    def metrics(self) -> dict[str, Any]:
+        """The node's stage metrics: the rules alone, and why (empty when chosen on purpose)."""
+        return {"kind": "rules", "fallback_reason": self.reason}
+
     def decide_scene(self, scene: PlanningScene) -> Decision:
         verdict = evaluate(scene, self.rules)
         self.last_verdict = verdict
