@@ -3,6 +3,12 @@
 Renders random data-set scenes (seeded; about 19 road users, 28 props, 113 ground patches) twice:
 `cold` builds every object's shape (a data set's case), `steady` renders them again with shapes
 cached. And a SIL-like case: the same 20 road users on a straight road, frame after frame.
+
+`perception(quick)` is `uncap bench --only perception` where the simulator is installed (entry
+point group `uncap.benches`, pyproject.toml): the runtime's own perception bench
+(firmware_py.perception.bench: detector and localization + tracking) plus these render figures and
+the machine's load average, so that one command gives the issue's three figures. A vehicle
+without the simulator runs the runtime's bench alone.
 """
 
 from __future__ import annotations
@@ -62,6 +68,21 @@ def measure(frames: int = 100, scale: float = 1.0, seed: int = 11) -> dict:
         out[f"{label}_ms_p50"] = float(np.percentile(ts, 50))
         out[f"{label}_ms_p99"] = float(np.percentile(ts, 99))
         out[f"{label}_ms_mean"] = float(np.mean(ts))
+    return out
+
+
+def perception(quick: bool = False) -> dict:
+    """The runtime's perception bench, the render time of a 400x300 frame, and the load it ran under."""
+    import os
+
+    from firmware_py.perception.bench import run as runtime_bench
+
+    load_before = os.getloadavg()[0]
+    out = runtime_bench(quick=quick)
+    frames = 20 if quick else 100
+    out["render_400x300"] = {"sil_like": measure_sil(frames), "random_scenes": measure(frames)}
+    out["load_average_1min"] = {"before": round(load_before, 2), "after": round(os.getloadavg()[0], 2),
+                                "cpus": os.cpu_count()}
     return out
 
 

@@ -12,8 +12,8 @@ Which objects count: visible fraction >= 0.25 and amodal box height >= 16 pixels
 camera image (KITTI, for comparison, counts nothing under 25 pixels). Every other object is an
 ignore region: a detection that matches one (same class, IoU above the threshold) is neither a
 true nor a false positive; so is a detection less than 16 image pixels tall that matches nothing
-(the objects that small are not asked for). The card also gives the numbers counted from 8, 12
-and 24 pixels.
+(the objects that small are not asked for). The card also gives the numbers counted from 8, 12,
+20, 25 and 40 pixels.
 """
 
 from __future__ import annotations
@@ -32,6 +32,9 @@ CLASSES = ("car", "truck", "pedestrian", "cyclist")
 HERE = Path(__file__).resolve().parent
 IOU_THRESHOLDS = np.linspace(0.5, 0.95, 10)
 MIN_VIS, MIN_H_IMG = 0.25, 16.0
+# 25 and 40: KITTI's Moderate/Hard and Easy minimum heights (its images have 375 rows; 20 px is 25 px
+# scaled to our 300); the card's table.
+MIN_HEIGHTS_REPORTED = (8.0, 12.0, 16.0, 20.0, 25.0, 40.0)
 
 
 # -- reference decoder (YOLOv8 layout) -----------------------------------------------------------
@@ -235,6 +238,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--latency-frames", type=int, default=300)
     ap.add_argument("--out", type=Path, default=HERE)
+    ap.add_argument("--reuse-timing", action="store_true",
+                    help="keep the latency and render figures of the existing metrics.json (measure nothing)")
     args = ap.parse_args(argv)
     meta = json.loads(args.model.with_suffix(".json").read_text())
     size = int(meta["input_size"][0])
@@ -252,7 +257,7 @@ def main(argv: list[str] | None = None) -> int:
     table = average_precision_table(dets, gts)
     # How the numbers move with the smallest size that counts (everything smaller: ignore regions).
     by_height = []
-    for mh in (8.0, 12.0, 16.0, 24.0):
+    for mh in MIN_HEIGHTS_REPORTED:
         tb = average_precision_table(dets, gts, min_h_img=mh)
         by_height.append({"min_height_px": mh, "map50": tb["map50"], "map50_95": tb["map50_95"],
                           "per_class_ap50": tb["per_class_ap50"], "gt_counted": tb["gt_counted"]})
@@ -263,18 +268,11 @@ def main(argv: list[str] | None = None) -> int:
     thr = meta["score_threshold"]
     occ = binned(allg[tall, 5], best[tall], [0.0, 0.1, 0.25, 0.5, 0.75, 0.9, 1.0001], thr)
     dist = binned(allg[seen, 7], best[seen], [0.0, 10.0, 20.0, 30.0, 40.0, 60.0, 80.0, 1e9], thr)
-    # Latency from raw camera frames (letterbox, model, decode), as the runtime sees them.
-    from hil_sim.camera import Renderer
-    from hil_sim.camera.scenes import random_scene
-    r = Renderer()
-    frames = []
-    for i in range(args.latency_frames):
-        sc = random_scene(np.random.default_rng([7, i]))
-        frames.append(r.render(sc.ego, sc.road_users, sc.look, sc.props, sc.ground, None, sc.mount).image)
-    lat = latency(sess, val.images, frames, size, meta)
-    from hil_sim.camera.bench import measure, measure_sil
-    rms = measure(100)
-    rms["sil_like"] = measure_sil(100)
+    if args.reuse_timing:
+        old = json.loads((args.out / "metrics.json").read_text())
+        lat, rms = old["latency_one_core"], old["render_400x300"]
+    else:
+        lat, rms = _timing(sess, val.images, size, meta, args.latency_frames)
     metrics = {"model": args.model.name, "input_size": meta["input_size"], "output_shape": out_shape,
                "onnx_bytes": args.model.stat().st_size, "held_out_images": len(val), "held_out_seed": split.seed,
                "counted": f"visible fraction >= {MIN_VIS} and box height >= {MIN_H_IMG:g} px in the 400x300 image",
@@ -298,6 +296,22 @@ def main(argv: list[str] | None = None) -> int:
     (args.out / "MODEL_CARD.md").write_text(model_card(metrics, training, meta))
     print(json.dumps({k: metrics[k] for k in ("map50", "map50_95", "per_class_ap50")}, indent=1))
     return 0
+
+
+def _timing(sess, images: np.ndarray, size: int, meta: dict, n_frames: int) -> tuple[dict, dict]:
+    """Latency from raw camera frames (letterbox, model, decode), as the runtime sees them; render time."""
+    from hil_sim.camera import Renderer
+    from hil_sim.camera.bench import measure, measure_sil
+    from hil_sim.camera.scenes import random_scene
+    r = Renderer()
+    frames = []
+    for i in range(n_frames):
+        sc = random_scene(np.random.default_rng([7, i]))
+        frames.append(r.render(sc.ego, sc.road_users, sc.look, sc.props, sc.ground, None, sc.mount).image)
+    lat = latency(sess, images, frames, size, meta)
+    rms = measure(100)
+    rms["sil_like"] = measure_sil(100)
+    return lat, rms
 
 
 def model_card(m: dict, t: dict, meta: dict) -> str:
