@@ -95,6 +95,10 @@ class VehicleNode:
                                        max(1, round(config.cycle_hz)), config.period_s)
         self.rx_counts: collections.Counter[str] = collections.Counter()
         self.rx_rejected: collections.Counter[str] = collections.Counter()
+        # optional: called with (bus name, frame, reject reason or None) for every frame received;
+        # the SIL uses it to attribute attack frames (hil_sim/sil/fault_wiring.py)
+        self.rx_observer: Any = None
+        self._rejected_as: str | None = None
         self.tx_errors = 0
         self.fallback_cycles = 0
         self._requests: list[SpareRequest] = []
@@ -131,6 +135,11 @@ class VehicleNode:
             self.log_writer.flush()
 
     @property
+    def cycle(self) -> int:
+        """The node's current cycle number (0 at its first cycle)."""
+        return self._cycle
+
+    @property
     def stage_names(self) -> dict[str, str]:
         return {"perceiver": type(self.perceiver).__name__, "cooperation": type(self.cooperation).__name__,
                 "fuser": type(self.fuser).__name__, "planner": type(self.planner).__name__}
@@ -155,7 +164,10 @@ class VehicleNode:
         self._cycle = round((t - self._t0) / self.config.period_s)
         self._requests = []
         for bus_name, frame in self._frames():
+            self._rejected_as = None
             self._handle(bus_name, frame, t)
+            if self.rx_observer is not None:
+                self.rx_observer(bus_name, frame, self._rejected_as)
         ego = self.ego_state.get(-1, self._cycle)
         self._inputs = None if ego is None else CycleInputs(
             t_s=t, cycle=self._cycle, ego=ego, goal=self.ego_goal.get(-1, self._cycle),
@@ -167,6 +179,7 @@ class VehicleNode:
 
     def _reject(self, reason: RejectReason) -> None:
         self.rx_rejected[reason.value] += 1
+        self._rejected_as = reason.value
 
     def _handle(self, bus_name: str, frame: can.Message, t: float) -> None:
         self._log(bus_name, frame)

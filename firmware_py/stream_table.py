@@ -45,6 +45,14 @@ class StreamTable(Generic[T]):
                 self.invalidations += 1
         return out
 
+    def last_cycle(self, key: int) -> int | None:
+        """The cycle of the stream's last accepted message (None if never seen); no side effect."""
+        entry = self._entries.get(key)
+        return entry.cycle if entry is not None else None
+
+    def keys(self) -> list[int]:
+        return list(self._entries)
+
     def _fresh(self, entry: Entry[T], cycle: int) -> bool:
         return cycle - entry.cycle <= self.valid_for_cycles
 

@@ -9,7 +9,7 @@ from typing import Any
 
 from scipy import stats
 
-from hil_sim.metric_keys import METHODS, METRIC_KEYS
+from hil_sim.metric_keys import FAULT_KEYS, METHODS, METRIC_KEYS
 
 _LABELS = {"no_comm": "no_comm", "broadcast_text": "broadcast_text (UNCAP w/o SPARE & fusion; LangCoop-like)",
            "no_spare": "no_spare (UNCAP w/o SPARE)", "images": "images (UNCAP w/ images)", "uncap": "uncap"}
@@ -34,7 +34,17 @@ def aggregate(runs: Sequence[dict[str, Any]]) -> dict[str, Any]:
         mine = [r for r in runs if r["method"] == method]
         by_method[method] = {key: mean_ci([r.get(key) for r in mine]) for key in METRIC_KEYS}
         by_method[method]["runs"] = len(mine)
-    return {"runs": list(runs), "by_method": by_method}
+    out = {"runs": list(runs), "by_method": by_method}
+    conditions = list(dict.fromkeys(r.get("faults", "none") for r in runs))
+    if conditions != ["none"]:  # fault conditions (uncap eval --faults): per condition, per method
+        out["by_condition"] = {}
+        for cond in conditions:
+            mine = [r for r in runs if r.get("faults", "none") == cond]
+            methods = sorted({r["method"] for r in mine}, key=lambda m: METHODS.index(m) if m in METHODS else 99)
+            out["by_condition"][cond] = {
+                m: {**{key: mean_ci([r.get(key) for r in mine if r["method"] == m]) for key in METRIC_KEYS + FAULT_KEYS},
+                    "runs": sum(r["method"] == m for r in mine)} for m in methods}
+    return out
 
 
 def _cell(agg: dict[str, Any], key: str, fmt: str, pct: bool = False) -> str:
@@ -70,4 +80,16 @@ def table_markdown(results: dict[str, Any]) -> str:
                    f"{_cell(agg, 'planner_latency_p50_ms', '.0f')} | {_cell(agg, 'planner_latency_p99_ms', '.0f')} | "
                    f"{_cell(agg, 'shield_overrides', '.1f')} | {_cell(agg, 'bus_load_mean', '.1f')} / "
                    f"{_cell(agg, 'bus_load_peak', '.1f')} |")
+    if "by_condition" in results:
+        out += ["", "Fault conditions (uncap eval --faults; mean [95 % interval] over runs)", "",
+                "| condition | method | runs | DS | RC | collisions | min dist (m) | rx rejected | fault-dropped | "
+                "attack accepted / delivered |", "|---|---|---|---|---|---|---|---|---|---|"]
+        for cond, methods in results["by_condition"].items():
+            for method, agg in methods.items():
+                acc, dlv = agg["attack_frames_accepted"]["mean"], agg["attack_frames_delivered"]["mean"]
+                attack = "--" if not dlv else f"{acc:.0f} / {dlv:.0f}"
+                out.append(f"| {cond} | {method} | {agg['runs']} | {_cell(agg, 'driving_score', '.1f', True)} | "
+                           f"{_cell(agg, 'route_completion', '.1f', True)} | {_cell(agg, 'collisions', '.2f')} | "
+                           f"{_cell(agg, 'min_distance_m', '.2f')} | {_cell(agg, 'rx_rejected', '.0f')} | "
+                           f"{_cell(agg, 'fault_frames_dropped', '.0f')} | {attack} |")
     return "\n".join(out) + "\n"

@@ -6,8 +6,10 @@ the wrapper receives (`rx`, default: each receiver loses frames on its own, as o
 and/or to what it sends (`tx`: every receiver misses the same frame, as on a wire). Time is data:
 the wrapper reads a `now()` callable or the last `tick(t)`, never the wall clock; a delayed frame is
 held until that time passes its due time. A received frame's delay counts from when the wrapper
-first sees it (`recv`, `poll` or `tick`): a lock-step runner calls `poll()` on the faulty buses
-after each node's step, so that is the time the frame was sent. A node in lock-step reads its
+first sees it (`recv`, `poll` or `tick`): a runner that calls `poll()` on the faulty buses after each
+node's step counts it from the time the frame was sent; the fleet SIL does not (hil_sim/sil/
+fault_wiring.py), so there the delay counts from when the receiver would have read the frame
+without it, and adds to the lock-step's own latency in every direction. A node in lock-step reads its
 buses with `recv(0.0)` every cycle, which is when due frames come out.
 
 Configuration from a dict (a scenario's YAML) or a CLI string:
@@ -39,6 +41,7 @@ import can
 from firmware_py.can.codec import FD_LENGTHS
 
 _FD_SORTED = sorted(FD_LENGTHS)
+_DUE_EPS_S = 1e-9  # 0.2 + 0.1 > 0.3 in floats: a frame due "at" a cycle's time comes out in that cycle
 _ILLEGAL_LENGTHS = [n for n in range(9, 64) if n not in FD_LENGTHS]
 
 
@@ -260,7 +263,7 @@ class FaultChannel:
             return []
         self._pending.sort()
         n = 0
-        while n < len(self._pending) and self._pending[n].due_s <= t_s:
+        while n < len(self._pending) and self._pending[n].due_s <= t_s + _DUE_EPS_S:
             n += 1
         out = [h.frame for h in self._pending[:n]]
         del self._pending[:n]

@@ -8,7 +8,7 @@ steal each other's frames.
 
 * `BabblingNode`: floods high-priority frames (29-bit ID 0x0 by default, random payload), N a cycle.
 * `Spoofer`: frames with another node's source address, built from a message factory (say a phantom
-  BARE that blocks a merge), either with no MAC (zero trailer) or with the last trailer it captured
+  BARE, or a phantom OBJECT_REPORT of a car standing where the ego wants to merge), either with no MAC (zero trailer) or with the last trailer it captured
   from the victim (an old MAC). It continues the victim's rolling counter, so without authentication
   the codec takes its frames and the victim's next one looks like a repeat.
 * `Replayer`: captures frames (optionally of one source or some message types) and sends them again,
@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import math
 import os
 import random
 import signal
@@ -32,8 +33,8 @@ from typing import Any, Protocol
 import can
 
 from firmware_py.can.codec import Codec
-from firmware_py.can.ids import MESSAGE_KEY_MASK
-from firmware_py.can.messages import Bare, CooperationMessage
+from firmware_py.can.ids import BROADCAST, MESSAGE_KEY_MASK
+from firmware_py.can.messages import CLASSES, Bare, CooperationMessage, ObjectReport, ReportedObject
 from firmware_py.can.rejection import Rejection
 from firmware_py.can.secoc import trailer_layouts
 from hil_sim.faults import copy_frame
@@ -90,6 +91,25 @@ MessageFactory = Callable[[float], CooperationMessage]  # simulated time -> the 
 def phantom_bare(x_m: float, y_m: float, heading_rad: float = 0.0, speed_mps: float = 0.0) -> MessageFactory:
     """A BARE of a vehicle standing (or driving) where there is none."""
     return lambda t_s: Bare(source=0, x_m=x_m, y_m=y_m, heading_rad=heading_rad, speed_mps=speed_mps)
+
+
+def phantom_object(x_m: float, y_m: float, heading_rad: float = 0.0, speed_mps: float = 0.0, length_m: float = 4.5,
+                   width_m: float = 1.8, kind: str = "car", u_p: float = 0.05, object_id: int = 200,
+                   destination: int = BROADCAST, start_s: float = 0.0) -> MessageFactory:
+    """An OBJECT_REPORT of a road user that is not there (a car standing in the lane the ego wants, say),
+    confident (low u_p) and fresh; with speed it moves along its heading from (x_m, y_m) at `start_s`."""
+    if kind not in CLASSES:
+        raise ValueError(f"phantom object kind {kind!r}: choose one of {', '.join(CLASSES)}")
+    conf = tuple(1.0 - u_p if c == kind else u_p / (len(CLASSES) - 1) for c in CLASSES)
+
+    def make(t_s: float) -> CooperationMessage:
+        dt = max(t_s - start_s, 0.0)
+        obj = ReportedObject(object_id=object_id, class_conf=conf, u_p=u_p,  # type: ignore[arg-type]
+                             x_m=x_m + speed_mps * dt * math.cos(heading_rad),
+                             y_m=y_m + speed_mps * dt * math.sin(heading_rad), length_m=length_m, width_m=width_m,
+                             yaw_rad=heading_rad, speed_mps=speed_mps, age_s=0.0)
+        return ObjectReport(source=0, destination=destination, objects=(obj,))
+    return make
 
 
 @dataclass

@@ -11,3 +11,9 @@ METRIC_KEYS = (
 )
 ALL_KEYS = RUN_KEYS + METRIC_KEYS
 METHODS = ("no_comm", "broadcast_text", "no_spare", "images", "uncap")
+# issue 8: fault and attack figures, flat in every run's metrics.json (definitions: hil_sim/sil/run_metrics.py)
+FAULT_KEYS = (
+    "rx_rejected", "fault_frames_dropped", "fault_frames_delayed",
+    "attack_frames_sent", "attack_frames_delivered", "attack_frames_accepted", "attack_fraction_rejected",
+    "stale_peer_max_age_periods",
+)

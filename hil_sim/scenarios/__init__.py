@@ -34,6 +34,8 @@ Sections and keys (units in the names; s = arc length along the route, from its 
               cavs (count), cav_id0, kinds {car: w, truck: w}, lane_changes, cav_end_s
               (vehicles placed one after another along each route in turn, CAV slots chosen by the seed)
     hazards:  name (a traffic or walker name), ego (the CAV it endangers)
+    faults:   a fault plan for the SIL (hil_sim/faults_plan.py: rx, tx, nodes, attackers, kill, arbitration);
+              `uncap sim/eval --faults` replaces it
 """
 
 from __future__ import annotations
@@ -73,6 +75,7 @@ class Scenario:
     parked: list[dict[str, Any]] = field(default_factory=list)
     flows: list[dict[str, Any]] = field(default_factory=list)
     hazards: list[dict[str, Any]] = field(default_factory=list)
+    faults: dict[str, Any] | None = None  # a fault plan (hil_sim/faults_plan.py), checked at load
 
 
 def list_scenarios() -> list[str]:
@@ -128,7 +131,7 @@ _SUB: dict[str, dict[str, tuple[str, bool]]] = {
 }
 _TOP = {"name": (_STR, True), "description": (_STR, False), "layout": (_STR, True), "layout_params": (_MAP, False),
         "params": (_MAP, False), "time_limit_s": (_FIX, True), "egos": (_LIST, True),
-        **{k: (_LIST, k == "cavs") for k in _SECTIONS}}
+        "faults": (_MAP, False), **{k: (_LIST, k == "cavs") for k in _SECTIONS}}
 
 
 class _Checker:
@@ -167,8 +170,18 @@ class _Checker:
         time_limit = self._fixed(doc["time_limit_s"], "time_limit_s")
         if time_limit <= 0:
             raise self.fail("time_limit_s", "must be positive")
+        faults = doc.get("faults")
+        if faults is not None:
+            from hil_sim.faults import FaultConfigError
+            from hil_sim.faults_plan import FaultPlan
+            if not isinstance(faults, dict):
+                raise self.fail("faults", "must be a mapping (a fault plan: rx, tx, nodes, attackers, kill)")
+            try:
+                FaultPlan.from_dict(faults, f"{self.path.name}: faults")
+            except FaultConfigError as exc:
+                raise ScenarioError(str(exc)) from None
         return Scenario(doc["name"], self.path, str(doc.get("description", "")).strip(), doc["layout"], dict(layout_params),
-                        time_limit, tuple(doc["egos"]), self.params, **sections)
+                        time_limit, tuple(doc["egos"]), self.params, **sections, faults=faults)
 
     def _keys(self, entry: Any, spec: dict[str, tuple[str, bool]], where: str) -> None:
         if not isinstance(entry, dict):

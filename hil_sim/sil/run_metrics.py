@@ -19,10 +19,30 @@ Definitions (all for the scored ego CAVs unless said otherwise):
   time is simulated; real-time runs measure it). planner_latency_*: measured compute time per
   model decision (per rules decision for the rules planner). shield_overrides: cycles in which the
   rules overrode the model's choice.
+
+Fault figures (issue 8; the flat keys of hil_sim.metric_keys.FAULT_KEYS, details under `faults`):
+
+* faults: the condition's name ("none" without a fault plan).
+* rx_rejected: frames rejected by all nodes, both buses (by reason, summed over nodes, in
+  details.faults.rx_rejected_by_reason).
+* fault_frames_dropped / fault_frames_delayed: frames the fault layer dropped / delayed, over every
+  node's receive and transmit side (a tx drop is one frame every receiver misses).
+* attack_frames_sent: frames the spoofers and replayers sent (a babbler's are in details);
+  attack_frames_delivered: those frames as received by nodes (one per receiving node);
+  attack_frames_accepted: deliveries a node accepted (passed SecOC and the codec);
+  attack_fraction_rejected = 1 - accepted / delivered (None without such attackers).
+* stale_peer_max_age_periods: over every peer stream (BARE) that went invalid at some node, the
+  largest age, in periods since its last accepted frame, at which the node still treated it as
+  valid (the node's rule: a frame received in cycle c is valid up to c + validity_periods, so this
+  is at most 10, and the stream is marked invalid in the next cycle); None if no stream expired.
+  Ages count from reception: a fault-layer delay d adds d to the age since sending.
+* frames_sent, total_bandwidth_kb and bus load count every frame on the cooperation bus, attackers'
+  included.
 """
 
 from __future__ import annotations
 
+import collections
 import math
 import statistics
 from dataclasses import dataclass, field
@@ -51,6 +71,8 @@ class RunRecorder:
     buses: list[can.BusABC]
     clock: SimulatedClock
     options: Any
+    wiring: Any = None  # hil_sim.sil.fault_wiring.FaultWiring
+    faults_name: str = "none"
     relevant_m: float = 50.0
     meter: BusLoadMeter = field(default_factory=BusLoadMeter)
     v2x_frames: int = 0
@@ -60,6 +82,7 @@ class RunRecorder:
     cycles: int = 0
     _camera: Any = None
     trace: dict[str, list[Any]] = field(default_factory=lambda: {"t_s": [], "v2x_bytes": [], "egos": []})
+    stale: StalePeers = field(default_factory=lambda: StalePeers())
 
     def after_nodes(self) -> None:
         t = self.clock.now()
@@ -80,6 +103,8 @@ class RunRecorder:
         self.trace["v2x_bytes"].append(cycle_bytes)
         self.trace["egos"].append({str(e): self._ego_row(e) for e in self.world.egos})
         self._record_perception()
+        killed = self.wiring.killed if self.wiring is not None else {}
+        self.stale.update({a: n for a, n in self.nodes.items() if a not in killed})
 
     def _account_images(self) -> int:
         """The `images` method: each selected helper's camera frame, JPEG-encoded, counted, not sent
@@ -139,6 +164,7 @@ class RunRecorder:
         fusers = [self.nodes[e].fuser.metrics() for e in egos if hasattr(self.nodes[e].fuser, "metrics")]
         node_metrics = {a: n.metrics() for a, n in self.nodes.items()}
         overrides = sum(getattr(self.nodes[e].planner, "override_cycles", 0) for e in egos)
+        faults, fault_flat = self._faults(node_metrics)
         return {
             "scenario": self.scenario, "method": self.method, "seed": self.seed,
             "driving_score": statistics.fmean(s.driving_score for s in scores),
@@ -162,8 +188,35 @@ class RunRecorder:
                         "image_bytes": self.image_bytes, "model_decisions": len(outcomes),
                         "collisions": [vars_of(c) for c in self.world.collisions],
                         "scores": {str(e): vars_of(s) for e, s in zip(egos, scores)},
-                        "nodes": {str(a): _node_summary(m) for a, m in node_metrics.items()}},
+                        "nodes": {str(a): _node_summary(m) for a, m in node_metrics.items()},
+                        "faults": faults},
+            **fault_flat,
         }
+
+    def _faults(self, node_metrics: dict[int, dict[str, Any]]) -> tuple[dict[str, Any], dict[str, Any]]:
+        by_reason: collections.Counter[str] = collections.Counter()
+        for m in node_metrics.values():
+            by_reason.update(m["rx"]["rejected_by_reason"])
+        wiring = self.wiring.report() if self.wiring is not None else {}
+        totals = wiring.get("fault_layer_totals", {})
+        followed = [a for a in wiring.get("attackers", []) if "delivered_to_nodes" in a]
+        delivered = sum(a["delivered_to_nodes"] for a in followed)
+        accepted = sum(a["accepted_by_nodes"] for a in followed)
+        stale = self.stale.report()
+        details = {"name": self.faults_name, "auth": all(n.config.auth for n in self.nodes.values()),
+                   "rx_rejected_by_reason": dict(sorted(by_reason.items())), **wiring, "stale_peers": stale,
+                   "runtime": {str(a): {"deadline_misses": m["deadline_misses"], "budget_overruns": m["budget_overruns"],
+                                        "receive_compute_ms": m["tasks"]["receive"]["compute_time_ms"],
+                                        "cycle_compute_ms_p99": sum(t["compute_time_ms"]["p99"] or 0.0
+                                                                    for t in m["tasks"].values()),
+                                        "rx_frames": m["rx"]["frames"]} for a, m in node_metrics.items()}}
+        flat = {"faults": self.faults_name, "rx_rejected": sum(by_reason.values()),
+                "fault_frames_dropped": totals.get("dropped", 0), "fault_frames_delayed": totals.get("delayed", 0),
+                "attack_frames_sent": sum(a.get("sent", 0) for a in followed),
+                "attack_frames_delivered": delivered, "attack_frames_accepted": accepted,
+                "attack_fraction_rejected": (1.0 - accepted / delivered) if delivered else None,
+                "stale_peer_max_age_periods": stale["max_age_periods"]}
+        return details, flat
 
     def close(self) -> None:
         self.writer.close()
@@ -175,6 +228,39 @@ class RunRecorder:
             node.close()
         for bus in self.buses:
             bus.shutdown()
+
+
+@dataclass
+class StalePeers:
+    """Follows every node's peer BARE streams from outside (side-effect-free reads): when one goes
+    from valid to invalid, how old its last accepted frame was."""
+
+    _state: dict[tuple[int, int], tuple[int, int]] = field(default_factory=dict)  # (node, peer) -> (last frame, last valid cycle)
+    expiries: list[dict[str, int]] = field(default_factory=list)
+
+    def update(self, nodes: dict[int, VehicleNode]) -> None:
+        for address, node in nodes.items():
+            cycle = node.cycle
+            for peer in node.peers.keys():
+                if peer == address:
+                    continue
+                last = node.peers.last_cycle(peer)
+                assert last is not None
+                key = (address, peer)
+                if node.peers.get(peer, cycle) is not None:
+                    self._state[key] = (last, cycle)
+                elif key in self._state:
+                    last_frame, last_valid = self._state.pop(key)
+                    self.expiries.append({"node": address, "peer": peer, "last_frame_cycle": last_frame,
+                                          "last_valid_cycle": last_valid, "invalid_at_cycle": cycle,
+                                          "max_age_periods": last_valid - last_frame})
+
+    def report(self) -> dict[str, Any]:
+        ages = [e["max_age_periods"] for e in self.expiries]
+        return {"expiries": len(self.expiries), "max_age_periods": max(ages) if ages else None,
+                "invalid_after_periods_max": max((e["invalid_at_cycle"] - e["last_frame_cycle"] for e in self.expiries),
+                                                 default=None),
+                "list": self.expiries[:50]}
 
 
 def _percentile(values: list[float], q: float) -> float | None:
