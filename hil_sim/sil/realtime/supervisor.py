@@ -1,8 +1,8 @@
 """`uncap sim SCENARIO --realtime`: the parent of a real-time run.
 
 It creates one shared-memory frame channel per CAV, opens its bus tap, starts the world process
-and one node process per CAV (`python -m hil_sim.sil.realtime.world_proc` / `node_proc`, logs in
-OUT/rt/), waits until every child says it is ready, gives them one start time, and waits for the
+and one node process per CAV (forked: see `Children`; each runs world_proc.main / node_proc.main,
+which `python -m hil_sim.sil.realtime.world_proc SPEC` runs as well; logs in OUT/rt/), waits until every child says it is ready, gives them one start time, and waits for the
 world to end the run. Then it sends SIGTERM to each node by its PID, waits for each (SIGKILL, to
 its own children only, after `stop_timeout_s`), merges the stats files each process wrote into
 OUT/metrics.json (hil_sim/sil/realtime/metrics.py), and removes the shared memory, whatever
@@ -13,11 +13,14 @@ which cycle a node sees a frame, and so possibly in what it decides.
 from __future__ import annotations
 
 import json
+import logging
+import multiprocessing
+import multiprocessing.process
 import os
 import secrets
-import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -25,14 +28,12 @@ from typing import Any
 from firmware_py.can.candump_log import CandumpWriter
 from firmware_py.perception.shm_frames import create_channel, unlink_channel
 from hil_sim.scenarios import load_scenario
+from hil_sim.sil.realtime import node_proc, world_proc
 from hil_sim.sil.realtime.metrics import assemble
 from hil_sim.sil.realtime.publishers import slot_bytes
 from hil_sim.sil.realtime.spec import RtSpec, write_json_atomic
 from hil_sim.sil.realtime.tap import BusTap
 from hil_sim.world.world import World
-
-REPO = Path(__file__).resolve().parents[3]
-
 
 class RealtimeRunError(RuntimeError):
     """A child failed to start or the run could not finish; the message names the child and its log."""
@@ -58,26 +59,45 @@ def _tail(path: Path, n: int = 15) -> str:
         return "(no log)"
 
 
+def _child(log: str, main: Callable[[list[str]], int], argv: list[str]) -> None:
+    """A forked child: its output to its own log, then the process's main."""
+    fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+    os.dup2(fd, 1)
+    os.dup2(fd, 2)
+    os.close(fd)
+    sys.stdout = open(1, "w", buffering=1, closefd=False)
+    sys.stderr = open(2, "w", buffering=1, closefd=False)
+    logging.basicConfig(level=logging.INFO, stream=sys.stderr, force=True,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    sys.exit(main(argv))
+
+
 class Children:
-    """The processes this run started, by name; only these are ever signalled."""
+    """The processes this run started, by name; only these are ever signalled. They are forked
+    from this process once it has imported the node and world code (a fresh interpreter per child
+    costs seconds on the host and about half a minute in the VM); each child then opens its own
+    buses and shared memory. Fork happens before the tap thread starts: no thread is copied."""
 
     def __init__(self, spec: RtSpec) -> None:
         self.spec = spec
-        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.procs: dict[str, multiprocessing.process.BaseProcess] = {}
         self.logs: dict[str, Path] = {}
+        self._ctx = multiprocessing.get_context("fork")
 
-    def start(self, name: str, module: str, *args: str) -> None:
+    def start(self, name: str, main: Callable[[list[str]], int], *args: str) -> None:
         log = self.spec.rt_dir / f"{name}.log"
-        env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")]))}
-        with open(log, "wb") as f:
-            self.procs[name] = subprocess.Popen([sys.executable, "-m", module, str(self.spec.rt_dir / "spec.json"), *args],
-                                                stdout=f, stderr=subprocess.STDOUT, cwd=REPO, env=env)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        p = self._ctx.Process(target=_child, args=(str(log), main, [str(self.spec.rt_dir / "spec.json"), *args]),
+                              name=f"uncap-{name}")
+        p.start()
+        self.procs[name] = p
         self.logs[name] = log
 
     def failed(self) -> str | None:
         for name, p in self.procs.items():
-            if p.poll() not in (None, 0):
-                return f"{name} (pid {p.pid}) exited with {p.returncode}; its log {self.logs[name]}:\n{_tail(self.logs[name])}"
+            if p.exitcode not in (None, 0):
+                return f"{name} (pid {p.pid}) exited with {p.exitcode}; its log {self.logs[name]}:\n{_tail(self.logs[name])}"
         return None
 
     def wait_ready(self, timeout_s: float) -> None:
@@ -95,19 +115,18 @@ class Children:
     def stop(self, names: list[str], timeout_s: float) -> None:
         for name in names:
             p = self.procs[name]
-            if p.poll() is None:
+            if p.exitcode is None:
                 p.terminate()  # SIGTERM to this child's PID
         deadline = time.monotonic() + timeout_s
         for name in names:
             p = self.procs[name]
-            try:
-                p.wait(timeout=max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(timeout=10)
+            p.join(timeout=max(0.1, deadline - time.monotonic()))
+            if p.exitcode is None:
+                p.kill()  # SIGKILL, to this child only
+                p.join(timeout=10)
 
     def exit_codes(self) -> dict[str, int | None]:
-        return {name: p.poll() for name, p in self.procs.items()}
+        return {name: p.exitcode for name, p in self.procs.items()}
 
 
 def run_realtime(scenario: str, method: str, seed: int, out_dir: Path, options: Any, *, interface: str = "udp_multicast",
@@ -127,11 +146,11 @@ def run_realtime(scenario: str, method: str, seed: int, out_dir: Path, options: 
     try:
         for a in spec.cavs:
             channels.append(create_channel(spec.shm_name(a), slot_bytes(spec.perception)))
-        tap = BusTap(spec.buses, CandumpWriter(out_dir / "bus.log"))
-        tap.start()
-        children.start("world", "hil_sim.sil.realtime.world_proc")
+        tap = BusTap(spec.buses, CandumpWriter(out_dir / "bus.log"))  # opened first: no frame is missed
+        children.start("world", world_proc.main)
         for a in spec.cavs:
-            children.start(f"node-{a}", "hil_sim.sil.realtime.node_proc", str(a))
+            children.start(f"node-{a}", node_proc.main, str(a))
+        tap.start()  # its thread only after every fork
         children.wait_ready(ready_timeout_s)
         t_go = time.monotonic() + start_delay_s
         tap.t_ref = t_go
@@ -139,15 +158,15 @@ def run_realtime(scenario: str, method: str, seed: int, out_dir: Path, options: 
         limit = (duration_s if duration_s is not None else load_scenario(scenario, **options.params).time_limit_s)
         world = children.procs["world"]
         end = t_go + limit * 3 + 60.0  # a world that misses every other release still ends well before this
-        while world.poll() is None:
+        while world.exitcode is None:
             if (why := children.failed()) is not None:
                 raise RealtimeRunError(f"a process failed during the run: {why}")
             if time.monotonic() > end:
                 raise RealtimeRunError(f"the world did not end the run in {end - t_go:.0f} s")
             time.sleep(0.05)
         t_end = time.monotonic() - t_go
-        if world.returncode != 0:
-            raise RealtimeRunError(f"the world exited with {world.returncode}:\n{_tail(children.logs['world'])}")
+        if world.exitcode != 0:
+            raise RealtimeRunError(f"the world exited with {world.exitcode}:\n{_tail(children.logs['world'])}")
         children.stop(nodes, stop_timeout_s)
     finally:
         children.stop(list(children.procs), stop_timeout_s)  # no-op for those already gone

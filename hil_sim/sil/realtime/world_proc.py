@@ -57,8 +57,9 @@ class RealtimeWorld:
                 command = link.read_commands()
                 if command is not None:
                     world.apply_command(address, command)
+            end = self.spec.duration_s if self.spec.duration_s is not None else float("inf")
             for _ in range(k - self._k_last):
-                if world.done:
+                if world.done or world.t_s >= end - 1e-9:
                     break
                 world.step(period)
             self.steps_behind += max(0, k - self._k_last - 1)
