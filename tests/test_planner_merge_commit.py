@@ -43,9 +43,28 @@ def test_committed_merge_is_completed_and_speeds_up_to_the_traffic_behind() -> N
 
 
 def test_before_the_commitment_point_the_merge_may_still_be_given_up() -> None:
-    verdict = evaluate(ramp_scene(past_hold_m=4.0))
+    # 4 m past the line at 8 m/s: it can stop short of the lane, braking harder than a plain stop
+    scene = ramp_scene(past_hold_m=4.0, speed=8.0)
+    verdict = evaluate(scene)
     assert not verdict.committed and verdict.label is Action.NO_MERGE
     assert "merge point" in verdict.reasons[Action.MERGE]
+    d = RulesPlanner(ego_address=EGO).decide_scene(scene)
+    room = DEFAULT_RULES.merge_commit_m - 4.0
+    assert d.target_speed_mps == 0.0 and d.target_accel_mps2 == pytest.approx(-8.0 ** 2 / (2 * room))
+
+
+@pytest.mark.parametrize(("fast_car_s_m", "fast_car_v", "committed"), [
+    (-21.0, 30.5, True),  # it reaches the ego's place only after the braking ego is over the lane: go on
+    (-5.0, 35.0, False),  # close behind and faster: braking lets it pass before the ego is over the lane
+])
+def test_the_abort_time_race_decides_before_the_ego_is_over_the_lane(fast_car_s_m: float, fast_car_v: float,
+                                                                      committed: bool) -> None:
+    # 4 m past the line at 14.7 m/s: even at 8 m/s^2 the ego cannot stop within the 6 m left
+    scene = ramp_scene(past_hold_m=4.0, fast_car_s_m=fast_car_s_m)
+    scene = replace(scene, objects=(replace(scene.objects[0], speed_mps=fast_car_v),))
+    verdict = evaluate(scene)
+    assert verdict.committed is committed
+    assert verdict.label is (Action.MERGE if committed else Action.NO_MERGE)
 
 
 def test_a_single_scene_without_progress_is_never_committed() -> None:
@@ -83,22 +102,25 @@ def test_progress_counts_the_path_driven_since_the_hold_line() -> None:
 def test_rules_planner_commits_over_successive_cycles() -> None:
     planner = RulesPlanner(ego_address=EGO)
     actions = []
-    for k in range(12):  # 14.7 m/s for 1.2 s: 0 .. 16 m past the line; the fast car is seen throughout
-        x = 1.47 * k
+    for k in range(12):  # 8 m/s for 1.2 s: 0 .. 8.8 m past the line; the fast car is seen throughout
+        x = 0.8 * k
         scene = ramp_scene(past_hold_m=None, fast_car_s_m=-21.0)
-        ego = EgoState(x_m=x, y_m=0.0, speed_mps=14.7)
+        ego = EgoState(x_m=x, y_m=0.0, speed_mps=8.0)
         fast = replace(scene.objects[0], x_m=x - 21.0)
         inputs = CycleInputs(t_s=0.1 * k, cycle=k, ego=ego, goal=scene.goal, peers={})
         actions.append(planner.decide(inputs, (fast,)).action)
     assert actions[0] is Action.NO_MERGE  # at the line, the merge can still be given up
-    assert actions[-1] is Action.MERGE  # over the target lane: completed
-    assert planner.progress.past_hold_m == pytest.approx(1.47 * 11)
+    assert actions[-1] is Action.MERGE  # no longer able to stop short of the lane: completed
+    assert planner.progress.past_hold_m == pytest.approx(0.8 * 11)
 
 
-def test_hw_merge_seed_0_uncap_no_longer_stops_in_the_target_lane(tmp_path: Path) -> None:
-    # closed loop, lock-step, about 3 s: the report arrives 19 m past the hold line
+@pytest.mark.parametrize("seed", [0, 7, 14])
+def test_hw_merge_uncap_no_longer_stops_in_the_target_lane(tmp_path: Path, seed: int) -> None:
+    # closed loop, lock-step, about 3 s each: the report of the fast car arrives 19 m (seed 0) and
+    # 30 m (seed 7) past the hold line, or 6 m past it at 12.8 m/s (seed 14: braking then
+    # merging, the earlier fix's mixed answer, collided); no_comm does not collide in these seeds
     from hil_sim.sil.runner import SimOptions, run_sim
 
-    metrics = run_sim("hw_merge", "uncap", 0, tmp_path, SimOptions(planner="rules"))
+    metrics = run_sim("hw_merge", "uncap", seed, tmp_path, SimOptions(planner="rules"))
     assert metrics["collisions"] == 0
     assert metrics["perception_ig"] > 0  # the helper's report did arrive

@@ -21,11 +21,14 @@ Admissible actions per zone (the rest are out, with a reason):
 
 Merge commitment: once the ego's centre is `merge_commit_m` past the hold line (by
 `PlanningScene.past_hold_m` from `merge_progress`), its body is over the target lane, and giving
-up the merge (stopping) would leave it standing in the path of the traffic behind it. Then road
+up the merge (stopping) would leave it standing in the path of the traffic behind it; the same
+holds earlier when, braking as hard as an abort may (`merge_abort_max_decel_mps2`), the ego can
+neither stop short of the lane nor let a road user closing from behind pass first. Then road
 users clearly behind the ego no longer block the merge (those alongside or ahead still do, and a
 stop demand still stops), no merge is out, and merge speeds up towards the speed of the traffic
 closing from behind (`merge_commit_accel_mps2`, at most `merge_commit_max_speed_mps`). Before
-that point a merge may still be given up. Without `past_hold_m` (a single scene) nothing is committed.
+that point a merge may still be given up: no merge past the hold line stops, braking as hard as
+it takes (up to `merge_abort_max_decel_mps2`) to stand before the ego is over the target lane. Without `past_hold_m` (a single scene) nothing is committed.
 
 When nothing in the zone's set is admissible (a stop demand while merging), the rules' escape
 action STOP is executed. Under a slow demand, merge and no merge keep their lane choice but take
@@ -87,6 +90,7 @@ class RulesConfig:
     merge_conflict_offset_m: float = 20.0  # merge point past the zone entry (where ramp and lane overlap)
     merge_conflict_radius_m: float = 2.1  # a path passing closer than this crosses the merge point
     merge_commit_m: float = 10.0  # ego centre this far past the hold line: its body is over the target lane
+    merge_abort_max_decel_mps2: float = 8.0  # giving up a merge past the hold line brakes up to this to stop short of the lane
     merge_commit_accel_mps2: float = 3.0  # a committed merge speeds up at this (the vehicle's limit)
     merge_commit_max_speed_mps: float = 30.0
 
@@ -102,6 +106,7 @@ class RuleVerdict:
     merge_side: LaneChange = LaneChange.NONE
     committed: bool = False  # a merge past the point of no return (see the module docstring)
     merge_target: tuple[float, float] | None = None  # committed merge: (speed, accel) to match the traffic behind
+    abort_decel_mps2: float = 0.0  # past the hold line: the braking that stops the ego short of the target lane
 
     @property
     def label(self) -> Action:
@@ -142,29 +147,48 @@ def clearly_behind(scene: PlanningScene, obj: PerceivedObject, config: RulesConf
 
 
 def merge_committed(scene: PlanningScene, config: RulesConfig) -> bool:
-    """Far enough past the hold line that the ego is over the target lane (see the module docstring)."""
+    """Past the point where giving up the merge is worse than completing it (module docstring).
+
+    Committed when the ego is over the target lane (`merge_commit_m` past the hold line), or
+    when, braking at `merge_abort_max_decel_mps2`, it cannot stop short of the lane and would be
+    over it before a road user closing from behind has passed (the time race of an abort)."""
     if scene.zone is not Zone.MERGE or scene.past_hold_m is None:
         return False
-    return scene.past_hold_m >= config.merge_commit_m
+    room = config.merge_commit_m - scene.past_hold_m
+    if room <= 0.0:
+        return True
+    v, a = max(scene.ego.speed_mps, 0.0), config.merge_abort_max_decel_mps2
+    if v * v <= 2.0 * a * room:
+        return False  # it can stop short of the lane
+    t_over = (v - math.sqrt(v * v - 2.0 * a * room)) / a  # when the braking ego is over the lane
+    for obj in rear_traffic(scene, config):
+        s_rear = to_ego_frame(scene.ego, obj).s_m - obj.length_m / 2
+        t_passed = (room + config.ego_length_m / 2 - s_rear) / obj.speed_mps
+        if t_passed > t_over:
+            return True
+    return False
+
+
+def rear_traffic(scene: PlanningScene, config: RulesConfig) -> list[PerceivedObject]:
+    """Road users clearly behind the ego, going its way, on a path through the ego's place."""
+    ego = scene.ego
+    out = []
+    for obj in scene.objects:
+        f = to_ego_frame(ego, obj)
+        if not clearly_behind(scene, obj, config) or abs(math.degrees(f.heading_diff_rad)) > 45.0:
+            continue
+        if obj.speed_mps < config.moving_mps:
+            continue
+        ux, uy = math.cos(obj.yaw_rad), math.sin(obj.yaw_rad)
+        if abs((ego.x_m - obj.x_m) * uy - (ego.y_m - obj.y_m) * ux) < config.lane_width_m:
+            out.append(obj)
+    return out
 
 
 def rear_traffic_speed(scene: PlanningScene, config: RulesConfig) -> float | None:
     """Fastest road user closing from behind on a path through the ego's place (None if none)."""
-    ego = scene.ego
-    fastest = None
-    for obj in scene.objects:
-        if scene.is_ego(obj) and obj.source is None:
-            continue
-        f = to_ego_frame(ego, obj)
-        if not clearly_behind(scene, obj, config) or abs(math.degrees(f.heading_diff_rad)) > 45.0:
-            continue
-        if obj.speed_mps <= ego.speed_mps:
-            continue
-        ux, uy = math.cos(obj.yaw_rad), math.sin(obj.yaw_rad)
-        miss = abs((ego.x_m - obj.x_m) * uy - (ego.y_m - obj.y_m) * ux)
-        if miss < config.lane_width_m:
-            fastest = obj.speed_mps if fastest is None else max(fastest, obj.speed_mps)
-    return fastest
+    closing = [o.speed_mps for o in rear_traffic(scene, config) if o.speed_mps > scene.ego.speed_mps]
+    return max(closing) if closing else None
 
 
 def merge_gap_problem(scene: PlanningScene, side: LaneChange, config: RulesConfig,
@@ -282,7 +306,7 @@ def evaluate(scene: PlanningScene, config: RulesConfig | None = None) -> RuleVer
     demand, demand_why = longitudinal_demand(scene, config)
     out: dict[Action, str] = {}
     side = LaneChange.NONE
-    committed, merge_target = False, None
+    committed, merge_target, abort_decel = False, None, 0.0
     if zone is Zone.MERGE:
         side = merge_side(scene, config)
         committed = merge_committed(scene, config)
@@ -301,6 +325,9 @@ def evaluate(scene: PlanningScene, config: RulesConfig | None = None) -> RuleVer
             rear = rear_traffic_speed(scene, config)
             if rear is not None:
                 merge_target = (min(rear, config.merge_commit_max_speed_mps), config.merge_commit_accel_mps2)
+        if scene.past_hold_m is not None and not committed:
+            room = config.merge_commit_m - scene.past_hold_m
+            abort_decel = min(max(scene.ego.speed_mps, 0.0) ** 2 / (2.0 * room), config.merge_abort_max_decel_mps2)
     elif zone is Zone.INTERSECTION:
         conflict = crossing_conflict(scene, config)
         if conflict is not None:
@@ -315,7 +342,8 @@ def evaluate(scene: PlanningScene, config: RulesConfig | None = None) -> RuleVer
     admissible = tuple(a for a in actions if a not in out)
     return RuleVerdict(zone=zone, action_set=actions, admissible=admissible,
                        escape=None if admissible else Action.STOP, reasons=out, longitudinal=demand,
-                       merge_side=side, committed=committed, merge_target=merge_target)
+                       merge_side=side, committed=committed, merge_target=merge_target,
+                       abort_decel_mps2=abort_decel)
 
 
 @dataclass(frozen=True, slots=True)
@@ -346,8 +374,11 @@ def to_decision(action: Action, scene: PlanningScene, verdict: RuleVerdict, targ
                          uncertainty=uncertainty, source=source, override=override, helpers_used=helpers_used)
     if action is Action.NO_MERGE and scene.goal is not None and scene.goal.zone_distance_m <= 0.0:
         # at or past the hold line the low-level control no longer waits there by itself:
-        # not merging now means stopping on the ramp
+        # not merging now means stopping on the ramp, as hard as needed (up to the abort limit)
+        # to stop before the ego is over the target lane
         speed, accel, _ = targets.targets(Action.STOP, scene.ego.speed_mps, verdict.merge_side)
+        if accel < 0.0:
+            accel = -max(-accel, verdict.abort_decel_mps2)
         return dataclasses.replace(d, target_speed_mps=speed, target_accel_mps2=accel)
     if verdict.longitudinal is Longitudinal.SLOW and action in (Action.MERGE, Action.NO_MERGE):
         speed, accel, _ = targets.targets(Action.SLOW_DOWN, scene.ego.speed_mps, verdict.merge_side)
