@@ -19,7 +19,7 @@ from firmware_py.can.candump_log import read_candump
 from firmware_py.can.codec import Codec
 from firmware_py.commands.fleet import bare_senders
 from firmware_py.perception.objects import PerceivedObject
-from hil_sim.metric_keys import ALL_KEYS
+from hil_sim.metric_keys import ALL_KEYS, FAULT_KEYS
 from hil_sim.sil.realtime.buses import BusMap
 from hil_sim.sil.realtime.shm_payloads import pack_detections, unpack_detections, unpack_header
 
@@ -34,7 +34,7 @@ def _netns_works() -> bool:
 
 def _check_run(out: Path, cavs: set[int]) -> dict:
     metrics = json.loads((out / "metrics.json").read_text())
-    assert set(ALL_KEYS) <= set(metrics)
+    assert set(ALL_KEYS + FAULT_KEYS) <= set(metrics) and metrics["faults"] == "none"
     assert isinstance(metrics["deadline_misses"], int) and metrics["deadline_misses"] >= 0
     assert isinstance(metrics["cycle_jitter_p99_ms"], float) and metrics["cycle_jitter_p99_ms"] > 0.0
     assert metrics["planner_latency_p50_ms"] is not None and metrics["frames_sent"] > 0
@@ -74,6 +74,8 @@ def test_a_short_realtime_run_on_udp_multicast_writes_every_metric_and_both_buse
 def test_realtime_flags_are_refused_without_realtime_and_on_the_virtual_bus():
     out = run_cli("sim", "hw_merge", "--duration", "3")
     assert out.returncode == 2 and "--realtime" in out.stderr
+    out = run_cli("sim", "hw_merge", "--realtime", "--faults", "drop=0.1")
+    assert out.returncode == 2 and "lock-step options" in out.stderr
     with pytest.raises(ValueError, match="udp_multicast or socketcan"):
         BusMap("virtual", "x", (1, 2))
 

@@ -18,6 +18,10 @@ def run_realtime_command(args: argparse.Namespace, options: Any, summary: Callab
     if args.duration is not None and not args.duration > 0:
         print(f"uncap sim: --duration must be > 0 seconds, got {args.duration}", file=sys.stderr)
         return 2
+    if getattr(args, "faults", None) or getattr(args, "attacker", None) or getattr(args, "no_auth", False):
+        print("uncap sim: --faults, --attacker and --no-auth are lock-step options (hil_sim/sil/fault_wiring.py); "
+              "a real-time run has no fault layer", file=sys.stderr)
+        return 2
     if args.plots:
         print("uncap sim: --plots is for lock-step runs (a real-time run writes metrics.json, bus.log, trace.json)",
               file=sys.stderr)

@@ -14,6 +14,8 @@ Differences from lock-step (hil_sim/sil/run_metrics.py), all from measuring inst
   the same cycle; here the two live in different processes and nothing joins them.
 * total_bandwidth_kb counts the cooperation frames the tap saw; for `images` the JPEGs are not
   accounted (lock-step accounts them), said in details.
+* fault keys (issue 8): no fault layer runs in real time: `faults` "none", rx_rejected summed over
+  the nodes, the fault and attack counts 0, stale_peer_max_age_periods None (not tracked).
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from __future__ import annotations
 import statistics
 from typing import Any
 
-from hil_sim.metric_keys import ALL_KEYS
+from hil_sim.metric_keys import ALL_KEYS, FAULT_KEYS
 from hil_sim.sil.realtime.spec import RtSpec
 from hil_sim.sil.run_metrics import _percentile
 
@@ -62,6 +64,12 @@ def assemble(spec: RtSpec, world: dict[str, Any], nodes: dict[int, dict[str, Any
         "shield_overrides": sum(nodes[e]["decisions"]["override_cycles"] for e in egos),
     }
     assert tuple(out) == ALL_KEYS, "metrics.json keys drifted from hil_sim.metric_keys"
+    # issue 8's fault keys: a real-time run has no fault layer and no attackers
+    out.update({"faults": "none", "rx_rejected": sum(m["rx"]["rejected"] for m in node_m.values()),
+                "fault_frames_dropped": 0, "fault_frames_delayed": 0, "attack_frames_sent": 0,
+                "attack_frames_delivered": 0, "attack_frames_accepted": 0, "attack_fraction_rejected": None,
+                "stale_peer_max_age_periods": None})
+    assert set(FAULT_KEYS) <= set(out), "fault keys drifted from hil_sim.metric_keys"
     out["details"] = {
         "mode": "realtime", "deterministic": False, "interface": spec.interface, "perception": spec.perception,
         "sim_time_s": world["sim_time_s"], "world_steps": world["steps"], "world_steps_behind": world["steps_behind"],
