@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 import pytest
 
@@ -134,3 +135,17 @@ def test_bev_draws_cavs_pink_and_vehicles_yellow() -> None:
     pixels = img.reshape(-1, 3)
     assert (pixels == np.array(CAV_BGR, dtype=np.uint8)).all(axis=1).sum() > 50  # ego and CAV 2014
     assert (pixels == np.array(VEHICLE_BGR, dtype=np.uint8)).all(axis=1).sum() > 50
+
+
+def test_bev_report_writes_each_scenes_image_and_message(tmp_path) -> None:
+    from firmware_py.planning.bev_report import write_figures
+
+    pngs = write_figures(tmp_path, 1)
+    assert [p.name for p in pngs] == ["merge-0.png", "intersection-0.png", "urban-0.png"]
+    img = cv2.imread(str(pngs[0]))
+    assert img is not None and img.shape == (640, 640, 3)
+    assert (img.reshape(-1, 3) == np.array(CAV_BGR, dtype=np.uint8)).all(axis=1).sum() > 50  # the ego
+    text = (tmp_path / "merge-0.txt").read_text()
+    assert text.startswith("Ego Vehicle: Facing ") and "rules label: " in text
+    with pytest.raises(ValueError, match="n must be"):
+        write_figures(tmp_path, 0)
