@@ -23,7 +23,12 @@ def _conf_table(rows: list[dict], label: str, unit: str = "") -> list[str]:
     return out
 
 
-def render_card(m: dict, t: dict, meta: dict) -> str:
+KITTI_DEVKIT = ("KITTI's object devkit, `cpp/evaluate_object.cpp` (e.g. github.com/sunnyln/kitti-devkit): "
+                "`MIN_HEIGHT[3] = {40, 25, 25}` px for Easy, Moderate and Hard")
+
+
+def render_card(m: dict, t: dict, meta: dict, extra: dict | None = None) -> str:
+    extra = extra or {}
     lat = m["latency_one_core"]
     rnd = m["render_400x300"]
     args = t.get("args", {})
@@ -104,7 +109,7 @@ def render_card(m: dict, t: dict, meta: dict) -> str:
         "by the image border.",
         "",
         f"**Which objects count**: {m['counted']} (about {m['min_height_px'] * w / 400:.0f} px in the",
-        f"{w}-px network input, two rows of its finest grid; KITTI counts nothing under 25 px). Every other",
+        f"{w}-px network input, two rows of its finest grid; KITTI counts nothing 25 px tall or less). Every other",
         "object is an *ignore* region: a detection matching it (same class, IoU above the threshold) is neither a",
         (f"true nor a false positive; nor is an unmatched detection less than {m['min_height_px']:g} image pixels tall. "
         "The next"),
@@ -129,6 +134,7 @@ def render_card(m: dict, t: dict, meta: dict) -> str:
         lines.append(f"| {r['min_height_px']:g} px | {_f(r['map50'])} | {_f(r['map50_95'])} | "
                      + " | ".join(_f(r["per_class_ap50"][c]) for c in meta["classes"])
                      + f" | {sum(r['gt_counted'].values())} |")
+    lines += _requirement(m)
     lines += [
         "",
         "### Confidence against occlusion",
@@ -171,6 +177,9 @@ def render_card(m: dict, t: dict, meta: dict) -> str:
         (f"| data-set scenes, every shape new | {rnd['road_users_mean']:.0f} | {rnd['props_mean']:.0f} | "
          f"{rnd['ground_patches_mean']:.0f} | {_f(rnd['cold_ms_p50'], 1)} | {_f(rnd['cold_ms_p99'], 1)} |"),
         "",
+        *_bench(extra.get("bench_perception")),
+        *_localization(extra.get("localization_error")),
+        *_u_p(),
         "## Limits",
         "",
         "- Synthetic only: flat-shaded boxes on a flat ground. Do not expect anything from it on real images.",
@@ -186,10 +195,136 @@ def render_card(m: dict, t: dict, meta: dict) -> str:
         "```",
         *_commands(t),
         ".venv/bin/python -m models.detector.evaluate   # writes metrics.json and this card",
+        ".venv/bin/python -m models.detector.localization_error --variant default: --variant legacy:pixel_std_px=1.5,init_speed_std_mps=10,report_max_speed_std_mps=none",
+        ".venv/bin/uncap bench --only perception --out models/detector/bench_perception.json",
+        ".venv/bin/python -m models.detector.evaluate --card-only   # this card again from the JSON files",
         "```",
         "",
     ]
     return "\n".join(lines)
+
+
+def _by_height(m: dict, px: float) -> dict | None:
+    return next((r for r in m.get("map50_by_min_height", []) if r["min_height_px"] == px), None)
+
+
+def _class_floor(m: dict) -> str:
+    """For each class, the smallest counted-from height in the table at which its AP50 is >= 0.8."""
+    rows = sorted(m.get("map50_by_min_height", []), key=lambda r: r["min_height_px"])
+    out = []
+    for c in rows[0]["per_class_ap50"] if rows else []:
+        ok = [r["min_height_px"] for r in rows if r["per_class_ap50"][c] >= 0.8]
+        out.append(f"{c} {ok[0]:g} px" if ok else f"{c} never")
+    return ", ".join(out)
+
+
+def _requirement(m: dict) -> list[str]:
+    """The issue's 'mAP50 >= 0.8 on held-out renders with occlusion', against KITTI's rule."""
+    r8, r20, r25, r40 = (_by_height(m, px) for px in (8.0, 20.0, 25.0, 40.0))
+    if None in (r8, r20, r25, r40):
+        return []
+    return [
+        "",
+        "### The mAP50 >= 0.8 requirement",
+        "",
+        f"The issue asks for mAP50 >= 0.8 on held-out renders with occlusion. Counted from {m['min_height_px']:g} px",
+        f"(visible fraction >= {m['min_visible_fraction']:g}) the model has {_f(m['map50'])}; from 20 px (KITTI's 25 px",
+        f"scaled from its 375-row images to our 300 rows) {_f(r20['map50'])}; from KITTI's own 25 px {_f(r25['map50'])} and",
+        f"40 px {_f(r40['map50'])}. Source of KITTI's rule: {KITTI_DEVKIT}; a ground-truth box at or under that",
+        "height is ignored (neither a true positive nor a miss), so are detections under it, and Moderate/Hard also",
+        "cap occlusion (levels 1/2) and truncation (30/50 %). KITTI is stricter elsewhere: a car needs IoU 0.7, a",
+        "pedestrian or cyclist 0.5 (we use 0.5 for every class; mAP50-95 above shows the stricter IoUs).",
+        "",
+        "Decision: the requirement is met under a rule stricter than KITTI's height rule (16 px < 25 px) with",
+        "occlusion counted down to a quarter visible, and we report it there. It is **not** met if every object",
+        f"from 8 px counts ({_f(r8['map50'])}: mostly pedestrians 2-4 px wide at 25-50 m, whose AP50 is",
+        f"{_f(r8['per_class_ap50']['pedestrian'])}). Per class, AP50 reaches 0.8 when counted from: {_class_floor(m)}.",
+        "A reader of 'mAP50 >= 0.8 with occlusion' is served for objects at least that tall (for the SIL's",
+        "camera, fy = 167.8 px: a 1.75 m pedestrian is 20 px tall at about 15 m, a 1.5 m car 8 px at about 31 m);",
+        "beyond that the tables below are the honest answer: recall and confidence fall off with distance.",
+        "No retraining was done for this card (a longer run is the way up; none fits in under 20 minutes here).",
+    ]
+
+
+def _bench(b: dict | None) -> list[str]:
+    if not b:
+        return []
+    p = b["benchmarks"]["perception"]
+    det, lt, load = p["detector"], p["localize_track"], p.get("load_average_1min", {})
+    rnd = p.get("render_400x300", {})
+    out = ["## Benchmark: `uncap bench --only perception`", "",
+           ("`uncap bench --only perception --out models/detector/bench_perception.json` on this machine "
+            f"({load.get('cpus', '?')} cores shared with other work; 1-minute load average {load.get('before', '?')} "
+            f"before, {load.get('after', '?')} after: upper bounds). {det['total']['frames']} frames each."), "",
+           "| stage | p50 ms | p99 ms |", "|---|---:|---:|"]
+    if rnd:
+        out.append(f"| render 400x300, SIL-like ({rnd['sil_like']['road_users']} road users) | "
+                   f"{_f(rnd['sil_like']['ms_p50'], 1)} | {_f(rnd['sil_like']['ms_p99'], 1)} |")
+        out.append(f"| render 400x300, data-set scenes (shapes cached) | {_f(rnd['random_scenes']['steady_ms_p50'], 1)} | "
+                   f"{_f(rnd['random_scenes']['steady_ms_p99'], 1)} |")
+    out += [(f"| detector, 1 thread (letterbox + model + decode + NMS) | {_f(det['total']['p50_ms'], 1)} | "
+             f"{_f(det['total']['p99_ms'], 1)} |"),
+            f"| of which the model (`session.run`) | {_f(det['inference']['p50_ms'], 1)} | {_f(det['inference']['p99_ms'], 1)} |",
+            (f"| localization + tracking + u_p, {lt['objects_per_frame']} objects | {_f(lt['p50_ms'], 2)} | "
+             f"{_f(lt['p99_ms'], 2)} |"), ""]
+    return out
+
+
+def _localization(r: dict | None) -> list[str]:
+    if not r:
+        return []
+    from models.detector.localization_error import markdown
+    d, leg = r["variants"]["default"], r["variants"].get("legacy")
+
+    def share(v: dict) -> str:
+        return ", ".join(f"{x['reported']}/{x['detected']} at "
+                         + (f"{x['lo']:g}-{x['hi']:g} m" if x["hi"] is not None else f">= {x['lo']:g} m")
+                         for x in v["reported_share_by_first_range"] if x["detected"])
+
+    out = ["## Position, speed and heading error against ground truth", "",
+           (f"`python -m models.detector.localization_error --variant default: --variant legacy:pixel_std_px=1.5,"
+            f"init_speed_std_mps=10,report_max_speed_std_mps=none` ({r['scenes']} moving rendered sequences of "
+            f"{r['seconds_per_scene']:g} s at {r['hz']:g} Hz, {r['frames']} frames, scene seed {r['scene_seed']}; road users "
+            "and the camera's vehicle at up to 30 m/s; `localization_error.json`). The detector, the Localizer and the "
+            "Tracker of the runtime; every reported object matched to the truth. Errors of the estimated centre; speed"
+            " error = |reported speed along its heading - true speed|, bias = its signed median; heading error for road"
+            f" users at >= {r['moving_threshold_mps']:g} m/s. Track age = frames since the track was first reported."),
+           "", markdown(r, "default")]
+    if leg:
+        fd, fl = d["first_report_delay_frames"], leg["first_report_delay_frames"]
+        age_d = {x["lo"]: x for x in d["by_age"]}
+        age_l = {x["lo"]: x for x in leg["by_age"]}
+        out += ["### The tracker's first frames, before and after the fix", "",
+                "A track used to start at zero velocity with a 10 m/s prior and be reported from its second hit, so",
+                "its first speeds were pulled towards zero (a 28 m/s car seen from a 28 m/s helper came out far",
+                "slower). Now the prior is 20 m/s and a track is reported once its speed standard deviation is",
+                "<= 4 m/s (`TrackerConfig.report_max_speed_std_mps`); the localizer's pixel noise is 1 px (fitted:",
+                "see the NEES column above) instead of 1.5. Moving road users, speed error by track age",
+                "(median / p90, m/s):", "",
+                "| track age (frames) | 1 | 2 | 3 | 5 | 6-10 | 11-20 |", "|---|---:|---:|---:|---:|---:|---:|"]
+        for name, a in (("now", age_d), ("before (legacy)", age_l)):
+            cells = [f"{_f(a[k].get('median_moving_speed_error_mps'), 1)} / {_f(a[k].get('p90_moving_speed_error_mps'), 1)}"
+                     for k in (1, 2, 3, 5, 6, 11)]
+            out.append(f"| {name} | " + " | ".join(cells) + " |")
+        out += ["", (f"The price: the first report of a road user comes a median of {fd['median']:g} frames (p90 {fd['p90']:g})"
+                f" after its first detection instead of {fl['median']:g} (p90 {fl['p90']:g}), and fewer far, briefly seen road"
+                f" users are reported at all within the {r['seconds_per_scene']:g} s: {fd['road_users_detected'] - fd['never_reported']}"
+                f" of {fd['road_users_detected']} instead of {fl['road_users_detected'] - fl['never_reported']} (now: {share(d)};"
+                f" before: {share(leg)}). Reports that match no road user fell from {leg['false_reports']} to "
+                f"{d['false_reports']}."), "",
+                "Before, for comparison:", "", markdown(r, "legacy").split("\n\n", 1)[1], ""]
+    return out
+
+
+def _u_p() -> list[str]:
+    return ["## Perception uncertainty u_p", "",
+            "Calibration and its reliability: `models/calibration/RELIABILITY.md` (`python -m models.calibration.calibrate`).",
+            "The paper's u_p (the runtime's default) is overconfident in every populated bin (ECE 0.029); the",
+            "conservative conformal form changes nothing measurable; an isotonic top-1 calibrator",
+            "(`firmware_py/perception/isotonic.py`, not the paper's) has ECE 0.0065 and no overconfident bin. On renders",
+            "of one car behind a nearer car sliding in, the paper's u_p rises with occlusion and with distance",
+            "(`tests/test_perception_u_p_renders.py`); for a pedestrian it falls with distance (pinned there as an",
+            "expected failure): it reads only the runner-up score.", ""]
 
 
 def _commands(t: dict) -> list[str]:

@@ -231,7 +231,7 @@ def latency(sess, images: np.ndarray, raw_bgr: list[np.ndarray], size: int, meta
 
 
 def main(argv: list[str] | None = None) -> int:
-    from models.detector.dataset import EVAL_CAMERAS, TRAIN_CAMERAS, Cached, Split
+    from models.detector.dataset import EVAL_CAMERAS, Cached, Split
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--model", type=Path, default=HERE / "uncap_yolo.onnx")
     ap.add_argument("--val-n", type=int, default=1000)
@@ -240,7 +240,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=HERE)
     ap.add_argument("--reuse-timing", action="store_true",
                     help="keep the latency and render figures of the existing metrics.json (measure nothing)")
+    ap.add_argument("--card-only", action="store_true", help="rewrite MODEL_CARD.md from the existing JSON files")
     args = ap.parse_args(argv)
+    if args.card_only:
+        meta = json.loads(args.model.with_suffix(".json").read_text())
+        write_card(args.out, json.loads((args.out / "metrics.json").read_text()), meta, int(meta["input_size"][0]),
+                   args.val_n, args.seed)
+        return 0
     meta = json.loads(args.model.with_suffix(".json").read_text())
     size = int(meta["input_size"][0])
     split = Split("val", args.val_n, 9000 + args.seed, size, EVAL_CAMERAS)
@@ -282,20 +288,31 @@ def main(argv: list[str] | None = None) -> int:
                "score_threshold_for_recall": thr, "map50_by_min_height": by_height,
                "latency_one_core": lat, "render_400x300": rms, "onnxruntime": ort_version()}
     (args.out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    training = json.loads((args.out / "training.json").read_text()) if (args.out / "training.json").exists() else {}
+    write_card(args.out, metrics, meta, size, args.val_n, args.seed)
+    print(json.dumps({k: metrics[k] for k in ("map50", "map50_95", "per_class_ap50")}, indent=1))
+    return 0
+
+
+def write_card(out: Path, metrics: dict, meta: dict, size: int, val_n: int, seed: int) -> None:
+    """MODEL_CARD.md from metrics.json, training.json and, when present beside them,
+    localization_error.json (models/detector/localization_error.py) and bench_perception.json
+    (`uncap bench --only perception --out models/detector/bench_perception.json`)."""
+    from models.detector.dataset import EVAL_CAMERAS, TRAIN_CAMERAS, Split
+    training = json.loads((out / "training.json").read_text()) if (out / "training.json").exists() else {}
     # Rendering time of the data sets of every input size the stages used (from the cache's records).
     sizes = sorted({size} | {int(st["args"]["size"]) for st in (training, training.get("previous_stage") or {})
                              if st.get("args")})
     render_s = {}
     for sz in sizes:
-        folders = [Split("train", training.get("train_images", 6000), 1000 + args.seed, sz, TRAIN_CAMERAS).folder,
-                   Split("val", args.val_n, 9000 + args.seed, sz, EVAL_CAMERAS).folder]
+        folders = [Split("train", training.get("train_images", 6000), 1000 + seed, sz, TRAIN_CAMERAS).folder,
+                   Split("val", val_n, 9000 + seed, sz, EVAL_CAMERAS).folder]
         metas = [json.loads((f / "meta.json").read_text()) for f in folders if (f / "meta.json").exists()]
         render_s[str(sz)] = round(sum(mt.get("render_wall_s", 0.0) for mt in metas), 1)
     training["render_wall_s_by_size"] = render_s
-    (args.out / "MODEL_CARD.md").write_text(model_card(metrics, training, meta))
-    print(json.dumps({k: metrics[k] for k in ("map50", "map50_95", "per_class_ap50")}, indent=1))
-    return 0
+    extra = {name: json.loads((out / f"{name}.json").read_text())
+             for name in ("localization_error", "bench_perception") if (out / f"{name}.json").exists()}
+    from models.detector.card import render_card
+    (out / "MODEL_CARD.md").write_text(render_card(metrics, training, meta, extra))
 
 
 def _timing(sess, images: np.ndarray, size: int, meta: dict, n_frames: int) -> tuple[dict, dict]:

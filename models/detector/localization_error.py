@@ -24,7 +24,8 @@ Compared with the truth:
   the wire does), by range and by the track's age (frames since it was first reported: 1-5 against
   6 and more); reported tracks that match no road user are counted as false;
 * the delay of the first report: frames from the first frame in which a road user is detected to
-  the first frame in which a reported track matches it.
+  the first frame in which a reported track matches it; and how many of the road users detected
+  at all are ever reported, by their range when first detected.
 
 Range: horizontal distance from the camera to the road user's true centre.
 """
@@ -37,7 +38,6 @@ import itertools
 import json
 import math
 import time
-from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
@@ -111,8 +111,9 @@ def run(detector: OnnxDetector, calibrator: ConformalCalibrator, variants: dict[
     false_tracks: dict[str, list[float]] = {v: [] for v in variants}
     delays: dict[str, list[int]] = {v: [] for v in variants}
     never: dict[str, int] = {v: 0 for v in variants}
+    seen_range: dict[str, list[tuple[float, bool]]] = {v: [] for v in variants}  # (range at first detection, reported)
     frames = 0
-    n_frames = int(round(seconds * hz)) + 1
+    n_frames = round(seconds * hz) + 1
     for i in range(n_scenes):
         rng = np.random.default_rng([8000 + seed, i])
         scene = random_scene(rng)
@@ -124,6 +125,7 @@ def run(detector: OnnxDetector, calibrator: ConformalCalibrator, variants: dict[
         trackers = {v: Tracker(cfg.tracker) for v, cfg in variants.items()}
         first_report: dict[str, dict[int, int]] = {v: {} for v in variants}  # track id -> first frame reported
         first_seen_truth: dict[int, int] = {}
+        first_seen_range: dict[int, float] = {}
         first_matched: dict[str, dict[int, int]] = {v: {} for v in variants}
         h = scene.ego.heading_rad
         for f in range(n_frames):
@@ -138,6 +140,7 @@ def run(detector: OnnxDetector, calibrator: ConformalCalibrator, variants: dict[
             for m in match(detections, [GroundTruthBox.from_truth(o) for o in frame.objects]):
                 u = users[m.truth.object_id]
                 first_seen_truth.setdefault(u.object_id, f)
+                first_seen_range.setdefault(u.object_id, math.hypot(u.x_m - cx, u.y_m - cy))
                 placed = loc.locate(m.detection, pose)
                 if placed is not None:
                     e = np.array([placed.x_m - u.x_m, placed.y_m - u.y_m])
@@ -162,6 +165,7 @@ def run(detector: OnnxDetector, calibrator: ConformalCalibrator, variants: dict[
                                        for j, o in enumerate(objs) if j not in matched_objs)
         for v in variants:
             for uid, f0 in first_seen_truth.items():
+                seen_range[v].append((first_seen_range[uid], uid in first_matched[v]))
                 if uid in first_matched[v]:
                     delays[v].append(max(first_matched[v][uid] - f0, 0))
                 else:
@@ -188,6 +192,9 @@ def run(detector: OnnxDetector, calibrator: ConformalCalibrator, variants: dict[
                 "median": None if not d.size else float(np.median(d)),
                 "p90": None if not d.size else float(np.percentile(d, 90)),
                 "mean": None if not d.size else round(float(d.mean()), 2)},
+            "reported_share_by_first_range": [
+                {"lo": lo, "hi": hi if hi < 1e8 else None, "detected": len(sel := [ok for r, ok in seen_range[v] if lo <= r < hi]),
+                 "reported": int(sum(sel))} for lo, hi in itertools.pairwise(RANGE_EDGES)],
         }
     return out
 
@@ -254,10 +261,10 @@ def markdown(rep: dict[str, Any], variant: str) -> str:
         lines.append(f"| {rng(r)} | {r['count']} | {f(r.get('median_pos_error_m'))} | {f(r.get('p90_pos_error_m'))} | "
                      f"{f(r.get('median_nees'))} |")
     v = rep["variants"][variant]
-    lines += ["", f"Reported objects, tracker `{variant}` ({v['matched_reports']} matched reports, "
-              f"{v['false_reports']} reports matching no road user):", "",
-              "| track age | range | reports | position error median / p90 (m) | speed error median / p90 (m/s) | "
-              "speed bias median (m/s) | moving: speed error median / p90 (m/s) | moving: heading error median / p90 (deg) |",
+    lines += ["", (f"Reported objects, tracker `{variant}` ({v['matched_reports']} matched reports, "
+                   f"{v['false_reports']} reports matching no road user):"), "",
+              ("| track age | range | reports | position error median / p90 (m) | speed error median / p90 (m/s) | "
+               "speed bias median (m/s) | moving: speed error median / p90 (m/s) | moving: heading error median / p90 (deg) |"),
               "|---|---|---:|---:|---:|---:|---:|---:|"]
     for r in v["by_range_and_age"]:
         lines.append(f"| {r['age']} | {rng(r)} | {r['count']} | {f(r.get('median_pos_error_m'))} / "
