@@ -10,8 +10,11 @@ Differences from lock-step (hil_sim/sil/run_metrics.py), all from measuring inst
 * planner_latency_p50/p99_ms: with the LLM planner, the model decisions' measured latency in the
   worker process (ego nodes); with the rules planner, the worst ego's p50 / p99 compute time of
   its plan task.
-* perception_confidence: None. Lock-step matches the ego's fused scene against ground truth in
-  the same cycle; here the two live in different processes and nothing joins them.
+* perception_confidence: as lock-step (each road user within 50 m of an ego, the p of the ego's
+  nearest fused object within 3 m, else 0; the mean), joined across processes on simulated time:
+  the world records the ground truth at each tick, the ego node its fused scene for the
+  perception frame of that tick (the first cycle that used it). Ticks an ego node never used
+  (it missed them) are left out and counted in details.perception_ticks_missed.
 * total_bandwidth_kb counts the cooperation frames the tap saw; for `images` the JPEGs are not
   accounted (lock-step accounts them), said in details.
 * fault keys (issue 8): no fault layer runs in real time: `faults` "none", rx_rejected summed over
@@ -20,6 +23,7 @@ Differences from lock-step (hil_sim/sil/run_metrics.py), all from measuring inst
 
 from __future__ import annotations
 
+import math
 import statistics
 from typing import Any
 
@@ -30,6 +34,22 @@ from hil_sim.sil.run_metrics import _percentile
 
 def _mean(values: list[float]) -> float | None:
     return statistics.fmean(values) if values else None
+
+
+def perception_confidence(truth: dict[str, dict[str, list[list[float]]]],
+                          nodes: dict[int, dict[str, Any]]) -> tuple[float | None, int]:
+    values: list[float] = []
+    missed = 0
+    for ego, ticks in truth.items():
+        scenes = nodes.get(int(ego), {}).get("scenes", {})
+        for sim_t, users in ticks.items():
+            scene = scenes.get(sim_t)
+            if scene is None:
+                missed += 1
+                continue
+            for x, y in users:
+                values.append(max((p for ox, oy, p in scene if math.hypot(ox - x, oy - y) <= 3.0), default=0.0))
+    return (_mean(values), missed)
 
 
 def assemble(spec: RtSpec, world: dict[str, Any], nodes: dict[int, dict[str, Any]], tap: dict[str, Any],
@@ -46,6 +66,7 @@ def assemble(spec: RtSpec, world: dict[str, Any], nodes: dict[int, dict[str, Any
         p99 = max((p["p99"] for p in plan), default=None)
     probs = [v for e in egos for v in nodes[e]["decisions"]["probability"]]
     pmis = [v for e in egos for v in nodes[e]["decisions"]["pmi"]]
+    conf, missed = perception_confidence(world.get("truth", {}), nodes)
     igs = [nodes[e]["fuser"]["perception_ig_mean_pmi"] for e in egos if "perception_ig_mean_pmi" in nodes[e]["fuser"]]
     out: dict[str, Any] = {
         "scenario": world.get("scenario", spec.scenario), "method": spec.method, "seed": spec.seed,
@@ -55,7 +76,7 @@ def assemble(spec: RtSpec, world: dict[str, Any], nodes: dict[int, dict[str, Any
         "collisions": world["collisions"], "min_distance_m": world["min_distance_m"],
         "total_bandwidth_kb": tap["v2x_bytes"] / 1000.0, "frames_sent": tap["v2x_frames"],
         "bus_load_mean": tap["bus_load_mean"], "bus_load_peak": tap["bus_load_peak"],
-        "perception_confidence": None,
+        "perception_confidence": conf,
         "perception_ig": _mean(igs) if igs and len(igs) == len(egos) else None,
         "decision_confidence": _mean(probs), "decision_ig": _mean(pmis),
         "deadline_misses": sum(m["deadline_misses"] for m in node_m.values()),
@@ -78,7 +99,7 @@ def assemble(spec: RtSpec, world: dict[str, Any], nodes: dict[int, dict[str, Any
         "collisions": world["collision_list"], "scores": world["scores"], "egos": world["egos"],
         "bus": {k: tap[k] for k in ("frames_by_bus", "v2x_senders")},
         "exit_codes": exit_codes,
-        "perception_confidence": "not measured in real time (ground truth and the fused scene are in different processes)",
+        "perception_ticks_missed": missed,
         "image_bytes": "not accounted in real time" if spec.method == "images" else 0,
         "nodes": {str(a): {"cycles": m["cycles"], "deadline_misses": m["deadline_misses"],
                            "cycle_jitter_p99_ms": m["cycle_jitter_p99_ms"], "budget_overruns": m["budget_overruns"],

@@ -38,19 +38,26 @@ def _planner(spec: RtSpec, address: int) -> Any:
     return AsyncLlmPlanner(config)
 
 
-class _Decisions:
-    """Collects each new model outcome the planner takes up (the figures lock-step reads from its
-    stand-in worker), and stops the node if its parent has gone."""
+class _Record:
+    """After plan, each cycle: collects each new model outcome the planner takes up (the figures
+    lock-step reads from its stand-in worker); on an ego, the fused scene for the perception frame
+    in use, by the frame's simulated time (the parent scores it against the world's ground truth:
+    perception_confidence); and stops the node if its parent has gone."""
 
-    def __init__(self, planner: Any, stop: threading.Event) -> None:
-        self.planner, self.stop = planner, stop
+    def __init__(self, planner: Any, fuser: Any, perceiver: Any, is_ego: bool, stop: threading.Event) -> None:
+        self.planner, self.fuser, self.perceiver, self.is_ego, self.stop = planner, fuser, perceiver, is_ego, stop
         self.parent = os.getppid()
         self.outcomes: list[Any] = []
+        self.scenes: dict[str, list[list[float]]] = {}  # sim time -> [[x, y, p], ...] of the fused objects
 
     def __call__(self, t: float) -> None:
         last = getattr(self.planner, "last", None)
         if last is not None and (not self.outcomes or self.outcomes[-1] is not last):
             self.outcomes.append(last)
+        result = getattr(self.fuser, "last", None)
+        sim_t = getattr(self.perceiver, "sim_t_s", None)
+        if self.is_ego and result is not None and sim_t is not None:
+            self.scenes.setdefault(f"{sim_t:.1f}", [[f.obj.x_m, f.obj.y_m, f.obj.p] for f in result.fused])
         if os.getppid() != self.parent:
             self.stop.set()
 
@@ -76,8 +83,8 @@ def main(argv: list[str]) -> int:
     node = VehicleNode(config, v2x, vehicle, clock, cooperation=cooperation, fuser=fuser, perceiver=perceiver,
                        planner=planner, threaded_rx=True)
     stop = threading.Event()
-    decisions = _Decisions(planner, stop)
-    node.scheduler.add_task("sil_decisions", decisions, 5, budget_s=0.002)  # after plan (same order, added later)
+    decisions = _Record(planner, fuser, perceiver, address in spec.egos, stop)
+    node.scheduler.add_task("sil_record", decisions, 5, budget_s=0.002)  # after plan (same order, added later)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     try:
@@ -87,7 +94,7 @@ def main(argv: list[str]) -> int:
         node.run(stop=stop)
     finally:
         node.close()
-        stats = {"metrics": node.metrics(), "decisions": decisions.summary(),
+        stats = {"metrics": node.metrics(), "decisions": decisions.summary(), "scenes": decisions.scenes,
                  "fuser": fuser.metrics() if hasattr(fuser, "metrics") else {}, "pid": os.getpid()}
         write_json_atomic(spec.rt_dir / f"node-{address}.json", stats)
         for stage in (planner, perceiver):

@@ -35,10 +35,7 @@ class SensorPublisher:
     def publish(self, writers: dict[int, ShmFrameWriter], cycle: int, t_s: float) -> None:
         w = self.world
         users = w.road_users()
-        present = {u.id for u in users}
-        for address in self.cavs:
-            if address not in present:  # finished: out of the world, nothing to see from there
-                continue
+        for address in self.cavs:  # a finished CAV still sees, as in lock-step (SensorPerceiver)
             s = w.ego_state(address)
             me = RoadUser(address, "ego", UserKind.CAR, s.x_m, s.y_m, s.heading_rad, 4.6, 1.9, 1.5, s.speed_mps,
                           is_cav=True)
@@ -74,10 +71,7 @@ class CameraPublisher:
         w = self.world
         users = w.road_users()
         props = [Prop(Kind.BUILDING, b.x_m, b.y_m, b.yaw_rad, b.length_m, b.width_m, b.height_m) for b in w.occluders()]
-        present = {u.id for u in users}
         for address in self.cavs:
-            if address not in present:
-                continue
             s = w.ego_state(address)
             drawn = [DrawnUser(u.id, str(u.kind), u.x_m, u.y_m, u.yaw_rad, u.length_m, u.width_m, u.height_m)
                      for u in users if u.id != address]

@@ -29,6 +29,7 @@ class _ShmPerceiver:
         self.objects: list[PerceivedObject] = []
         self.age = SampleWindow()
         self.stale_cycles = 0  # cycles with no new frame
+        self.sim_t_s: float | None = None  # the world's simulated time of the frame in use
 
     def perceive(self, inputs: CycleInputs) -> list[PerceivedObject]:
         frame = self.reader.read_new()
@@ -36,6 +37,7 @@ class _ShmPerceiver:
             self.stale_cycles += 1
             return self.objects
         self.age.add(max(inputs.t_s - frame.t_s, 0.0))
+        self.sim_t_s = float(unpack_header(frame.data)["sim_t_s"])
         self.objects = self._objects(frame.data, frame.t_s)
         return self.objects
 

@@ -16,6 +16,7 @@ time, or on SIGTERM, and writes rt/world.json (scores, collisions, distances, it
 from __future__ import annotations
 
 import json
+import math
 import signal
 import sys
 import threading
@@ -34,6 +35,8 @@ from hil_sim.sil.run_metrics import vars_of
 from hil_sim.sil.vehicle_link import VehicleLink
 from hil_sim.world.world import World
 
+RELEVANT_M = 50.0  # as hil_sim.sil.run_metrics.RunRecorder.relevant_m
+
 
 class RealtimeWorld:
     def __init__(self, spec: RtSpec) -> None:
@@ -47,6 +50,7 @@ class RealtimeWorld:
         self.t_go = 0.0
         self.steps_behind = 0  # extra world steps taken to catch up after late releases
         self.publish_s: list[float] = []
+        self.truth: dict[str, dict[str, list[list[float]]]] = {str(e): {} for e in self.world.egos}
 
     def tick(self, t_release: float) -> None:
         period = self.spec.period_s
@@ -71,8 +75,17 @@ class RealtimeWorld:
                          state.yaw_rate_radps, ctx.goal_xy_m, ctx.zone, ctx.zone_distance_m)
         self.publisher.publish(self.writers, k, time.monotonic())
         self.publish_s.append(time.perf_counter() - t0)
+        self._record_truth()
         if world.done or (self.spec.duration_s is not None and world.t_s >= self.spec.duration_s - 1e-9):
             self.stop.set()
+
+    def _record_truth(self, relevant_m: float = RELEVANT_M) -> None:
+        users = self.world.road_users()
+        for ego in self.world.egos:
+            me = self.world.ego_state(ego)
+            self.truth[str(ego)][f"{self.world.t_s:.1f}"] = [
+                [u.x_m, u.y_m] for u in users
+                if u.id != ego and math.hypot(u.x_m - me.x_m, u.y_m - me.y_m) <= relevant_m]
 
     def run(self) -> Scheduler:
         clock = MonotonicClock()
@@ -101,6 +114,7 @@ class RealtimeWorld:
             "perception": self.publisher.metrics(),
             "commands_received": {str(a): link.commands_received for a, link in self.links.items()},
             "commands_rejected": {str(a): link.rejected for a, link in self.links.items()},
+            "truth": self.truth,
         }
 
     def close(self) -> None:
