@@ -22,7 +22,7 @@ noise (a car some 40 m off) at about 5 m/s; with 20 m/s and reported once settle
 24 m/s (tests/test_perception_tracker.py). A planner that times a merge by the other car's speed
 is misled by the early, low figure. The price is latency where positions are noisy: on rendered
 sequences (models/detector/localization_error.py) the first report of a road user comes a median
-of 3 frames after its first detection instead of 1, and more of the briefly seen, far ones are
+of 4 frames (p90 9) after its first detection instead of 1 (p90 3), and more of the briefly seen, far ones are
 never reported. `snapshots()` shows every confirmed track, settled or not.
 
 Reported per confirmed track: the filter's state at its last hit (so that position and
