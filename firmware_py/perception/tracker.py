@@ -14,7 +14,8 @@ confirmed track is kept, coasting, until it has gone `max_coast_s` without a hit
 gate the assignment (a car's top class may flip to truck between frames).
 
 A confirmed track is reported (returned by `update`) once it has *settled*: its speed standard
-deviation at a hit has come down to `report_max_speed_std_mps` (4 m/s; it stays settled after).
+deviation at a hit has come down to `report_max_speed_std_mps` (4 m/s), or it has had
+`report_after_hits` hits if that is set (off by default); it stays settled after.
 Why: a track starts at zero velocity, `init_speed_std_mps` either way, so its first velocities
 are pulled towards zero, the more so the noisier its positions are. With the former prior of
 10 m/s, 1 m of position noise had a 25 m/s car reported at about 10 m/s on its second hit, 2 m of
@@ -22,8 +23,8 @@ noise (a car some 40 m off) at about 5 m/s; with 20 m/s and reported once settle
 24 m/s (tests/test_perception_tracker.py). A planner that times a merge by the other car's speed
 is misled by the early, low figure. The price is latency where positions are noisy: on rendered
 sequences (models/detector/localization_error.py) the first report of a road user comes a median
-of 4 frames (p90 9) after its first detection instead of 1 (p90 3), and more of the briefly seen, far ones are
-never reported. `snapshots()` shows every confirmed track, settled or not.
+of 4 frames (p90 9) after its first detection instead of 1 (p90 3), and more of the briefly seen,
+far ones are never reported. `snapshots()` shows every confirmed track, settled or not.
 
 Reported per confirmed track: the filter's state at its last hit (so that position and
 `t_observed_s` agree; the receiver can extrapolate with speed and yaw); heading from the velocity
