@@ -38,6 +38,10 @@ Fault figures (issue 8; the flat keys of hil_sim.metric_keys.FAULT_KEYS, details
   Ages count from reception: a fault-layer delay d adds d to the age since sending.
 * frames_sent, total_bandwidth_kb and bus load count every frame on the cooperation bus, attackers'
   included.
+* details.faults.runtime per node: the measured compute time of each whole node cycle
+  (`cycle_compute_ms`, wall clock around node.step()) and the cycles over one period
+  (`cycles_over_period`: in real time each would be a deadline miss; lock-step time never misses),
+  the receive task's compute time, and frames received.
 """
 
 from __future__ import annotations
@@ -83,6 +87,7 @@ class RunRecorder:
     _camera: Any = None
     trace: dict[str, list[Any]] = field(default_factory=lambda: {"t_s": [], "v2x_bytes": [], "egos": []})
     stale: StalePeers = field(default_factory=lambda: StalePeers())
+    node_compute_s: dict[int, list[float]] = field(default_factory=dict)  # measured time of each node.step()
 
     def after_nodes(self) -> None:
         t = self.clock.now()
@@ -207,8 +212,9 @@ class RunRecorder:
                    "rx_rejected_by_reason": dict(sorted(by_reason.items())), **wiring, "stale_peers": stale,
                    "runtime": {str(a): {"deadline_misses": m["deadline_misses"], "budget_overruns": m["budget_overruns"],
                                         "receive_compute_ms": m["tasks"]["receive"]["compute_time_ms"],
-                                        "cycle_compute_ms_p99": sum(t["compute_time_ms"]["p99"] or 0.0
-                                                                    for t in m["tasks"].values()),
+                                        "cycle_compute_ms": _summary_ms(self.node_compute_s.get(a, [])),
+                                        "cycles_over_period": sum(x > self.nodes[a].config.period_s
+                                                                  for x in self.node_compute_s.get(a, [])),
                                         "rx_frames": m["rx"]["frames"]} for a, m in node_metrics.items()}}
         flat = {"faults": self.faults_name, "rx_rejected": sum(by_reason.values()),
                 "fault_frames_dropped": totals.get("dropped", 0), "fault_frames_delayed": totals.get("delayed", 0),
@@ -261,6 +267,11 @@ class StalePeers:
                 "invalid_after_periods_max": max((e["invalid_at_cycle"] - e["last_frame_cycle"] for e in self.expiries),
                                                  default=None),
                 "list": self.expiries[:50]}
+
+
+def _summary_ms(samples_s: list[float]) -> dict[str, float | None]:
+    ms = sorted(1e3 * x for x in samples_s)
+    return {"p50": _percentile(ms, 50), "p99": _percentile(ms, 99), "max": ms[-1] if ms else None}
 
 
 def _percentile(values: list[float], q: float) -> float | None:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import itertools
 import json
 import logging
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -147,7 +148,9 @@ def step_cycle(sim: SimRun, cycle: int) -> None:
                      state.yaw_rate_radps, ctx.goal_xy_m, ctx.zone, ctx.zone_distance_m)
     for address, node in sim.nodes.items():
         if wiring.alive(address, world.t_s):
+            t0 = time.perf_counter()
             node.step()
+            sim.recorder.node_compute_s.setdefault(address, []).append(time.perf_counter() - t0)
         else:  # killed: it neither reads nor sends; its vehicle keeps the last command it got
             wiring.discard_input(address, node)
         wiring.after_sender(f"node{address}")
