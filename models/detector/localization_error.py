@@ -7,10 +7,13 @@ Renders moving sequences with hil_sim.camera (scene i from `default_rng([8000 + 
 from every other split: training 1000, calibration 5000/6000/7000, held-out 9000): a random street
 scene in which every road user moves at constant velocity along its yaw (cars 0-30 m/s, trucks
 0-25, cyclists 1-6, pedestrians 0-1.8; a quarter of the vehicles stand) and the camera's vehicle
-drives on at 0-30 m/s (highway speeds: the SIL's helpers drive at 26-30), at 10 Hz. Each frame runs the runtime's stage: the committed ONNX detector,
-the Localizer (with the frame's camera model) and a Tracker per variant, then `to_perceived`, as
-`firmware_py.perception.pipeline.CameraPerception` does. The detections are computed once per frame
-and fed to every variant, so the variants see the same frames.
+drives on at 0-30 m/s (highway speeds: the SIL's helpers drive at 26-30), at 10 Hz. Each frame
+runs the runtime's stage: the committed ONNX detector, the Localizer (with the frame's camera
+model) and a Tracker per variant, then `to_perceived`, as
+`firmware_py.perception.pipeline.CameraPerception` does. The detections are computed once per
+frame and fed to every variant, so the variants see the same frames. A variant is
+`NAME:key=value,...` over the fields of TrackerConfig and LocalizerConfig (`default:` = the
+runtime's defaults).
 
 Compared with the truth:
 * detections: every detection matched to a ground-truth box (IoU >= 0.5) placed by the Localizer
@@ -37,6 +40,7 @@ import dataclasses
 import itertools
 import json
 import math
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -291,7 +295,8 @@ def main(argv: list[str] | None = None) -> int:
     rep = run(OnnxDetector(args.model), ConformalCalibrator.from_file(args.scores), variants, args.scenes,
               args.seconds, args.seed)
     rep["wall_s"] = round(time.perf_counter() - t0, 1)
-    rep["command"] = "python -m models.detector.localization_error " + " ".join(argv or [])
+    rep["command"] = " ".join(["python -m models.detector.localization_error",
+                               *(sys.argv[1:] if argv is None else argv)])
     args.out.write_text(json.dumps(rep, indent=1) + "\n")
     for v in variants:
         print(f"## {v}\n\n{markdown(rep, v)}\nfirst report delay (frames): {rep['variants'][v]['first_report_delay_frames']}\n")
