@@ -1,6 +1,7 @@
 """Camera perception, one call per frame: detect, localize, track, calibrate.
 
-`CameraPerception.perceive(image_bgr, ego_pose, t_s, source)` returns the confirmed tracks as
+`CameraPerception.perceive(image_bgr, ego_pose, t_s, source)` returns the tracks the tracker
+reports (confirmed, and settled: their speed is known to `report_max_speed_std_mps`) as
 `PerceivedObject`s. u_p is the calibrator's uncertainty of each track's reported class vector (the
 smoothed one, so that u_p always describes the top-1 class the object carries; a tracker with
 `class_ema_alpha=1.0` reports the latest detection's vector, which is what the calibration scores
