@@ -89,9 +89,10 @@ def main(argv: list[str]) -> int:
         signal.signal(sig, lambda *_: stop.set())
     try:
         mark_ready(spec, f"node-{address}")
-        t_go = wait_for_go(spec)
-        clock.sleep_until(t_go + spec.node_phase_s)
-        node.run(stop=stop)
+        t_go = wait_for_go(spec, stop)
+        if t_go is not None:
+            clock.sleep_until(t_go + spec.node_phase_s)
+            node.run(stop=stop)
     finally:
         node.close()
         stats = {"metrics": node.metrics(), "decisions": decisions.summary(), "scenes": decisions.scenes,

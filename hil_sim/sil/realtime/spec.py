@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -71,11 +72,14 @@ def mark_ready(spec: RtSpec, name: str) -> None:
     write_json_atomic(spec.rt_dir / f"ready-{name}", {"pid": os.getpid()})
 
 
-def wait_for_go(spec: RtSpec, timeout_s: float = 600.0) -> float:
-    """Block until the parent's go.json appears; return its start time (monotonic seconds)."""
+def wait_for_go(spec: RtSpec, stop: threading.Event | None = None, timeout_s: float = 600.0) -> float | None:
+    """Block until the parent's go.json appears; return its start time (monotonic seconds), or
+    None if `stop` is set first (the parent gave up on the run while this child waited)."""
     path = spec.rt_dir / "go.json"
     deadline = time.monotonic() + timeout_s
     while not path.exists():
+        if stop is not None and stop.is_set():
+            return None
         if time.monotonic() > deadline:
             raise TimeoutError(f"no {path} after {timeout_s:.0f} s: the parent did not start the run")
         time.sleep(0.02)

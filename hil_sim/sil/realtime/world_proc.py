@@ -89,10 +89,12 @@ class RealtimeWorld:
 
     def run(self) -> Scheduler:
         clock = MonotonicClock()
-        self.t_go = wait_for_go(self.spec)
+        t_go = wait_for_go(self.spec, self.stop)
+        self.t_go = t_go if t_go is not None else clock.now()
         scheduler = Scheduler(clock, self.spec.period_s, t0=self.t_go)
         scheduler.add_task("world", self.tick, 0, budget_s=self.spec.period_s)
-        scheduler.run(stop=self.stop)
+        if t_go is not None:
+            scheduler.run(stop=self.stop)
         return scheduler
 
     def result(self, scheduler: Scheduler) -> dict[str, Any]:
