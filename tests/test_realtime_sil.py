@@ -128,3 +128,8 @@ def test_three_node_processes_on_vcan0_write_deadline_statistics(tmp_path):
     metrics = _check_run(out, {1, 2, 3})
     assert json.loads((out / "run.json").read_text())["bus_map"]["veh3"] == "vcan3"
     print(metrics["deadline_misses"], metrics["cycle_jitter_p99_ms"], metrics["details"]["world_scheduler"])
+
+
+def test_the_fleet_bench_is_registered_for_uncap_bench():
+    from firmware_py.commands.bench import available
+    assert available()["fleet"] == "hil_sim.sil.realtime.bench:run"
