@@ -12,8 +12,8 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import REPO, run_cli
+
 from firmware_py.can.bus import DEFAULT_MULTICAST_GROUP, multicast_route_device
 from firmware_py.can.candump_log import read_candump
 from firmware_py.can.codec import Codec
@@ -21,7 +21,11 @@ from firmware_py.commands.fleet import bare_senders
 from firmware_py.perception.objects import PerceivedObject
 from hil_sim.metric_keys import ALL_KEYS, FAULT_KEYS
 from hil_sim.sil.realtime.buses import BusMap
-from hil_sim.sil.realtime.shm_payloads import pack_detections, unpack_detections, unpack_header
+from hil_sim.sil.realtime.shm_payloads import (
+    pack_detections,
+    unpack_detections,
+    unpack_header,
+)
 
 EGO_STATE, VEHICLE_COMMAND = 0x100, 0x200
 
@@ -29,7 +33,7 @@ EGO_STATE, VEHICLE_COMMAND = 0x100, 0x200
 def _netns_works() -> bool:
     if shutil.which("unshare") is None or shutil.which("ip") is None:
         return False
-    return subprocess.run(["unshare", "--net", "true"], capture_output=True).returncode == 0
+    return subprocess.run(["unshare", "--net", "true"], capture_output=True, check=False).returncode == 0
 
 
 def _check_run(out: Path, cavs: set[int]) -> dict:
@@ -61,7 +65,7 @@ def test_a_short_realtime_run_on_udp_multicast_writes_every_metric_and_both_buse
     out = tmp_path / "rt"
     proc = subprocess.run([str(REPO / "vcan_setup" / "netns-run.sh"), sys.executable, "-m", "firmware_py.cli", "sim",
                            "hw_merge", "--realtime", "--planner", "rules", "--duration", "3", "--out", str(out)],
-                          cwd=REPO, capture_output=True, text=True, timeout=240)
+                          cwd=REPO, capture_output=True, text=True, timeout=240, check=False)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "not deterministic" in proc.stdout
     metrics = _check_run(out, {1, 2})
@@ -123,7 +127,7 @@ def test_three_node_processes_on_vcan0_write_deadline_statistics(tmp_path):
     out = tmp_path / "rt"
     proc = subprocess.run([sys.executable, "-m", "firmware_py.cli", "sim", "fleet", "--realtime", "--bus", "socketcan",
                            "--planner", "rules", "--param", "n_cavs=3", "--param", "n_traffic=4", "--duration", "3",
-                           "--out", str(out)], cwd=REPO, capture_output=True, text=True, timeout=540)
+                           "--out", str(out)], cwd=REPO, capture_output=True, text=True, timeout=540, check=False)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     metrics = _check_run(out, {1, 2, 3})
     assert json.loads((out / "run.json").read_text())["bus_map"]["veh3"] == "vcan3"

@@ -10,8 +10,13 @@ import time
 import numpy as np
 import pytest
 
-from firmware_py.perception.shm_frames import (ShmChannelError, ShmFrameReader, ShmFrameWriter, create_channel,
-                                               unlink_channel)
+from firmware_py.perception.shm_frames import (
+    ShmChannelError,
+    ShmFrameReader,
+    ShmFrameWriter,
+    create_channel,
+    unlink_channel,
+)
 
 
 @pytest.fixture

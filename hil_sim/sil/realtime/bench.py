@@ -105,12 +105,12 @@ def _realtime_part(quick: bool, folder: Path) -> dict[str, Any]:
     duration = 5.0 if quick else 20.0
     if _in_private_netns():
         return {"interface": "udp_multicast (private netns)", "runs": [realtime(n, duration, folder) for n in REALTIME_CAVS]}
-    if shutil.which("unshare") is None or subprocess.run(["unshare", "--net", "true"], capture_output=True).returncode:
+    if shutil.which("unshare") is None or subprocess.run(["unshare", "--net", "true"], capture_output=True, check=False).returncode:
         return {"skipped": "no private network namespace here (vcan_setup/netns-run.sh needs root and unshare)"}
     out = folder / "realtime.json"
     cmd = [str(REPO / "vcan_setup" / "netns-run.sh"), sys.executable, "-m", "hil_sim.sil.realtime.bench",
            "--realtime-part", str(out), *(["--quick"] if quick else [])]
-    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=1800)
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=1800, check=False)
     if proc.returncode != 0:
         return {"error": f"real-time part exited with {proc.returncode}: {proc.stderr[-2000:]}"}
     return json.loads(out.read_text())

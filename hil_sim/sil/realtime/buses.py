@@ -25,7 +25,12 @@ from dataclasses import dataclass
 
 import can
 
-from firmware_py.can.bus import DEFAULT_MULTICAST_GROUP, BusUnavailable, OwnFrameFilter, open_bus
+from firmware_py.can.bus import (
+    DEFAULT_MULTICAST_GROUP,
+    BusUnavailable,
+    OwnFrameFilter,
+    open_bus,
+)
 
 BASE_PORT = 43113  # python-can's udp_multicast default
 REALTIME_INTERFACES = ("udp_multicast", "socketcan")

@@ -16,7 +16,12 @@ import numpy as np
 
 from firmware_py.perception.shm_frames import ShmFrameWriter
 from hil_sim.opv2v_sensor import SensorModel
-from hil_sim.sil.realtime.shm_payloads import camera_slot_bytes, pack_detections, pack_image, sensor_slot_bytes
+from hil_sim.sil.realtime.shm_payloads import (
+    camera_slot_bytes,
+    pack_detections,
+    pack_image,
+    sensor_slot_bytes,
+)
 from hil_sim.sil.world_sensor import perceive_world
 from hil_sim.world.types import RoadUser, UserKind
 from hil_sim.world.world import World

@@ -19,7 +19,11 @@ from firmware_py.perception.objects import PerceivedObject
 from firmware_py.perception.shm_frames import ShmFrameReader
 from firmware_py.sample_window import SampleWindow
 from firmware_py.stages import CycleInputs
-from hil_sim.sil.realtime.shm_payloads import unpack_detections, unpack_header, unpack_image
+from hil_sim.sil.realtime.shm_payloads import (
+    unpack_detections,
+    unpack_header,
+    unpack_image,
+)
 
 
 class _ShmPerceiver:

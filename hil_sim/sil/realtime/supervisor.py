@@ -35,6 +35,7 @@ from hil_sim.sil.realtime.spec import RtSpec, write_json_atomic
 from hil_sim.sil.realtime.tap import BusTap
 from hil_sim.world.world import World
 
+
 class RealtimeRunError(RuntimeError):
     """A child failed to start or the run could not finish; the message names the child and its log."""
 
@@ -65,8 +66,8 @@ def _child(log: str, main: Callable[[list[str]], int], argv: list[str]) -> None:
     os.dup2(fd, 1)
     os.dup2(fd, 2)
     os.close(fd)
-    sys.stdout = open(1, "w", buffering=1, closefd=False)
-    sys.stderr = open(2, "w", buffering=1, closefd=False)
+    sys.stdout = open(1, "w", buffering=1, closefd=False)  # noqa: SIM115 - for the life of the process
+    sys.stderr = open(2, "w", buffering=1, closefd=False)  # noqa: SIM115
     logging.basicConfig(level=logging.INFO, stream=sys.stderr, force=True,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     sys.exit(main(argv))
