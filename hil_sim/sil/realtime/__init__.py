@@ -11,5 +11,6 @@ in its own process, all on real buses between processes, perception input throug
 | tap.py | the parent's bus tap: bus.log, bandwidth, bus load |
 | metrics.py | the flat metrics from the processes' stats files |
 | spec.py | the run description and the start handshake |
+| command.py | `uncap sim --realtime` argument checks and summary |
 | bench.py | `uncap bench --only fleet` |
 """
