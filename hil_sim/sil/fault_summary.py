@@ -4,6 +4,7 @@
     python -m hil_sim.sil.fault_summary attacks out/faults/attacks-auth out/faults/attacks-noauth
     python -m hil_sim.sil.fault_summary kill out/faults/kill
     python -m hil_sim.sil.fault_summary babbler out/faults/babbler
+    python -m hil_sim.sil.fault_summary trace RUN_DIR...      # the ego's decisions over a run
 
 Each reads every `runs/**/metrics.json` under the directories given.
 """
@@ -37,14 +38,20 @@ def _order(runs: list[dict[str, Any]], key: str) -> list[Any]:
     return list(dict.fromkeys(r[key] for r in runs))
 
 
+def _worse(u: dict[str, Any], n: dict[str, Any]) -> bool:
+    """uncap worse than no_comm on the same scenario and seed: more collisions, or DS lower by over 1 point."""
+    return u["collisions"] > n["collisions"] or u["driving_score"] < n["driving_score"] - 1.0
+
+
 def degradation(runs: list[dict[str, Any]]) -> str:
     conds, scenarios = _order(runs, "faults"), _order(runs, "scenario")
     cell: dict[tuple[str, str, str], list[dict[str, Any]]] = defaultdict(list)
     for r in runs:
         cell[(r["scenario"], r["faults"], r["method"])].append(r)
-    out = ["| scenario | condition | no_comm DS | uncap DS | no_comm coll. | uncap coll. | no_comm min d (m) | "
-           "uncap min d (m) | uncap rx frames lost | uncap below no_comm (seeds) |", "|---|---|---|---|---|---|---|---|---|---|"]
-    below_all = []
+    out = ["| scenario | condition | DS no_comm | DS uncap | collisions no_comm | collisions uncap | "
+           "min dist no_comm (m) | min dist uncap (m) | frames the fault layer dropped (uncap, per run) | "
+           "seeds where uncap is worse |", "|---|---|---|---|---|---|---|---|---|---|"]
+    worse_all = []
     for sc in [*scenarios, "all"]:
         for cond in conds:
             def pick(method: str) -> list[dict[str, Any]]:
@@ -53,17 +60,15 @@ def degradation(runs: list[dict[str, Any]]) -> str:
             if not nc or not uc:
                 continue
             by_seed = {(r["scenario"], r["seed"]): r for r in nc}
-            below = [f"{r['scenario'] if sc == 'all' else ''}{r['seed']}" for r in uc
-                     if (r["scenario"], r["seed"]) in by_seed and
-                     r["driving_score"] < by_seed[(r["scenario"], r["seed"])]["driving_score"] - 1e-9]
+            worse = [r for r in uc if (r["scenario"], r["seed"]) in by_seed and _worse(r, by_seed[(r["scenario"], r["seed"])])]
             if sc != "all":
-                below_all += [(sc, cond, r["seed"]) for r in uc if (r["scenario"], r["seed"]) in by_seed and
-                              r["driving_score"] < by_seed[(r["scenario"], r["seed"])]["driving_score"] - 1e-9]
+                worse_all += [(sc, cond, r["seed"]) for r in worse]
+            label = ", ".join(str(r["seed"]) for r in worse) if sc != "all" else f"{len(worse)} of {len(uc)}"
             out.append(f"| {sc} | {cond} | {_mean(nc, 'driving_score'):.1f} | {_mean(uc, 'driving_score'):.1f} | "
                        f"{sum(r['collisions'] for r in nc)} | {sum(r['collisions'] for r in uc)} | "
                        f"{_mean(nc, 'min_distance_m'):.2f} | {_mean(uc, 'min_distance_m'):.2f} | "
-                       f"{_mean(uc, 'fault_frames_dropped'):.0f} | {', '.join(below) or '-'} |")
-    return "\n".join(out) + f"\n\nuncap below no_comm (scenario, condition, seed): {below_all or 'never'}\n"
+                       f"{_mean(uc, 'fault_frames_dropped'):.0f} | {label or '-'} |")
+    return "\n".join(out) + f"\n\nuncap worse than no_comm (scenario, condition, seed): {worse_all or 'never'}\n"
 
 
 def attacks(runs: list[dict[str, Any]]) -> str:
@@ -151,9 +156,14 @@ def _mean(runs: list[dict[str, Any]], key: str) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m hil_sim.sil.fault_summary", description=__doc__.splitlines()[0])
-    p.add_argument("table", choices=("degradation", "attacks", "kill", "babbler"))
-    p.add_argument("dirs", nargs="+", type=Path)
+    p.add_argument("table", choices=("degradation", "attacks", "kill", "babbler", "trace"))
+    p.add_argument("dirs", nargs="+", type=Path, help="eval directories (trace: run directories)")
     args = p.parse_args(argv)
+    if args.table == "trace":
+        for d in args.dirs:
+            m = json.loads((d / "metrics.json").read_text())
+            print(f"- {d}: {decisions(d)}; collisions {m['details']['collisions'] or 'none'}")
+        return 0
     runs = load(args.dirs)
     print({"degradation": degradation, "attacks": attacks, "kill": kill, "babbler": babbler}[args.table](runs))
     return 0
