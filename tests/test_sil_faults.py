@@ -203,3 +203,27 @@ def test_sim_cli_with_a_plan_file_and_no_auth(tmp_path):
     m = json.loads((out / "metrics.json").read_text())
     assert m["faults"] == "spoof_phantom_car" and m["attack_frames_accepted"] > 0
     assert json.loads((out / "run.json").read_text())["options"]["auth"] is False
+
+
+def test_a_scenarios_own_fault_plan_is_used_and_the_cli_replaces_it(tmp_path):
+    path = tmp_path / "hw_merge.yaml"
+    path.write_text(load_scenario("hw_merge").path.read_text() + "faults:\n  kill: [{node: 2, at_s: 1.0}]\n")
+    m = run_sim(str(path), "uncap", 0, tmp_path / "own", RULES, max_cycles=20)
+    assert m["faults"] == "kill:2@1" and m["details"]["faults"]["killed"][0]["cycle"] == 10
+    name, replaced = condition("none", None)
+    m = run_sim(str(path), "uncap", 0, tmp_path / "cli", dataclasses.replace(RULES, faults=replaced, faults_name=name),
+                max_cycles=20)
+    assert m["faults"] == "none" and m["details"]["faults"].get("killed", []) == []
+
+
+@pytest.mark.slow
+def test_eval_cli_runs_each_condition(tmp_path):
+    done = run_cli("eval", "--planner", "rules", "--scenarios", "hw_merge", "--methods", "uncap", "--seeds", "0",
+                   "--faults", "none", "--faults", "drop=30%", "--out", str(tmp_path))
+    assert done.returncode == 0, done.stderr
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert list(results["by_condition"]) == ["none", "drop=30%"]
+    assert (tmp_path / "runs" / "drop=30%" / "hw_merge-uncap-0" / "bus.log").is_file()
+    dropped = {r["faults"]: r["fault_frames_dropped"] for r in results["runs"]}
+    assert dropped["none"] == 0 < dropped["drop=30%"]
+    assert "| drop=30% | uncap | 1 |" in (tmp_path / "table.md").read_text()
