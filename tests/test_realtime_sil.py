@@ -123,15 +123,17 @@ def test_sensor_records_survive_the_shared_memory_payload():
 def test_three_node_processes_on_vcan0_write_deadline_statistics(tmp_path):
     # CAV k's vehicle bus is vcan<k> (hil_sim/sil/realtime/buses.py): bring them up in the VM.
     for k in (1, 2, 3):
-        subprocess.run(["bash", str(REPO / "vcan_setup" / "setup_vcan.sh"), f"vcan{k}"], check=True, timeout=60)
+        subprocess.run(["bash", str(REPO / "vcan_setup" / "setup_vcan.sh"), f"vcan{k}"], check=True, timeout=60,
+                       capture_output=True)
     out = tmp_path / "rt"
     proc = subprocess.run([sys.executable, "-m", "firmware_py.cli", "sim", "fleet", "--realtime", "--bus", "socketcan",
                            "--planner", "rules", "--param", "n_cavs=3", "--param", "n_traffic=4", "--duration", "3",
                            "--out", str(out)], cwd=REPO, capture_output=True, text=True, timeout=540, check=False)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    metrics = _check_run(out, {1, 2, 3})
+    _check_run(out, {1, 2, 3})
     assert json.loads((out / "run.json").read_text())["bus_map"]["veh3"] == "vcan3"
-    print(metrics["deadline_misses"], metrics["cycle_jitter_p99_ms"], metrics["details"]["world_scheduler"])
+    # Nothing printed: pytest's capture file is an unlinked file on the VM's 9p root, and
+    # truncating it once something was written there fails with ENOENT (seen in the VM).
 
 
 def test_the_fleet_bench_is_registered_for_uncap_bench():
