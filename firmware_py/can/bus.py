@@ -11,6 +11,7 @@ import collections
 import errno
 import ipaddress
 import subprocess
+import time
 from typing import Any
 
 import can
@@ -46,21 +47,30 @@ class OwnFrameFilter(can.BusABC):
         self.inner.send(msg, timeout)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        msg = self.inner.recv(timeout)
-        if msg is None:
-            return None, False
+        # An own frame is skipped, not reported as "nothing there": a polling reader (timeout 0)
+        # must still get the peer frames queued behind it. The deadline bounds the whole call.
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            remaining = None if deadline is None else max(0.0, deadline - time.monotonic())
+            msg = self.inner.recv(remaining)
+            if msg is None:
+                return None, False
+            if not self._is_own(msg):
+                return msg, False
+
+    def _is_own(self, msg: can.Message) -> bool:
         key = (msg.arbitration_id, bytes(msg.data))
-        if self._pending.get(key, 0) > 0:
-            self._pending[key] -= 1
-            if self._pending[key] == 0:
-                del self._pending[key]
-            try:
-                self._order.remove(key)
-            except ValueError:
-                pass
-            self.own_frames_dropped += 1
-            return None, False
-        return msg, False
+        if self._pending.get(key, 0) <= 0:
+            return False
+        self._pending[key] -= 1
+        if self._pending[key] == 0:
+            del self._pending[key]
+        try:
+            self._order.remove(key)
+        except ValueError:
+            pass
+        self.own_frames_dropped += 1
+        return True
 
     def shutdown(self) -> None:
         super().shutdown()

@@ -9,6 +9,7 @@ rolling-counter tracker.
 
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 from typing import Any
@@ -44,8 +45,16 @@ def load_dbc(path: Path) -> cantools.database.can.Database:
     path = Path(path)
     if not path.is_file():
         raise DbcError(f"DBC file not found: {path}")
+    stat = path.stat()
+    return _load_dbc_cached(str(path.resolve()), stat.st_mtime_ns, stat.st_size)
+
+
+@functools.lru_cache(maxsize=16)
+def _load_dbc_cached(path: str, _mtime_ns: int, _size: int) -> cantools.database.can.Database:
+    # One parse per file version per process: a 64-CAV SIL builds hundreds of codecs, and the
+    # database is only read after loading. The file's mtime and size make an edited file reload.
     try:
-        db = cantools.database.load_file(str(path), strict=True)
+        db = cantools.database.load_file(path, strict=True)
     except Exception as exc:  # cantools raises many types for a bad file
         raise DbcError(f"cannot load DBC {path}: {exc}") from exc
     if not isinstance(db, cantools.database.can.Database):
