@@ -14,7 +14,12 @@ import pytest
 
 from firmware_py.can.messages import Action, EgoGoal, EgoState, Zone
 from firmware_py.planning.merge_progress import MergeProgress
-from firmware_py.planning.rules import DEFAULT_RULES, RulesPlanner, evaluate, merge_arrival_problem
+from firmware_py.planning.rules import (
+    DEFAULT_RULES,
+    RulesPlanner,
+    evaluate,
+    merge_arrival_problem,
+)
 from firmware_py.planning.scene import PlanningScene
 from firmware_py.planning.scene_gen import perceived
 from firmware_py.stages import CycleInputs

@@ -8,9 +8,20 @@ from pathlib import Path
 import pytest
 from node_harness import make_fleet
 
-from firmware_py.can.messages import Action, DecisionSource, EgoGoal, EgoState, WorkerState, Zone
+from firmware_py.can.messages import (
+    Action,
+    DecisionSource,
+    EgoGoal,
+    EgoState,
+    WorkerState,
+    Zone,
+)
 from firmware_py.model_worker_child import WorkerSpec
-from firmware_py.planning.async_planner import WORKER_SPEC_FN, WORKER_SPEC_INIT, AsyncLlmPlanner
+from firmware_py.planning.async_planner import (
+    WORKER_SPEC_FN,
+    WORKER_SPEC_INIT,
+    AsyncLlmPlanner,
+)
 from firmware_py.planning.config import PlannerConfig
 from firmware_py.planning.planner import make_planner
 from firmware_py.planning.rules import RulesPlanner

@@ -17,7 +17,9 @@ import cv2
 import numpy as np
 
 from firmware_py.can.messages import CLASSES
-from firmware_py.perception.camera_model import Pose2D  # one pose protocol (EgoState, Bare fit)
+from firmware_py.perception.camera_model import (
+    Pose2D,  # one pose protocol (EgoState, Bare fit)
+)
 from firmware_py.planning.scene import PlanningScene
 
 CAV_BGR = (180, 105, 255)  # pink
