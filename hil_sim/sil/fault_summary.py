@@ -72,11 +72,13 @@ def degradation(runs: list[dict[str, Any]]) -> str:
 
 
 def attacks(runs: list[dict[str, Any]]) -> str:
-    out = ["| attack | SecOC | runs | sent | at the ego: delivered | accepted | rejected by reason | DS | RC | "
-           "collisions |", "|---|---|---|---|---|---|---|---|---|---|"]
-    for cond in _order(runs, "faults"):
-        for auth in (True, False):
-            mine = [r for r in runs if r["faults"] == cond and r["details"]["faults"]["auth"] is auth]
+    out = ["| attack | SecOC | method | runs | sent | at the ego: delivered | accepted | rejected by reason | DS | RC | "
+           "collisions |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for cond, auth, method in [(c, a, m) for c in _order(runs, "faults") for a in (True, False)
+                               for m in _order(runs, "method")]:
+        if True:
+            mine = [r for r in runs if r["faults"] == cond and r["details"]["faults"]["auth"] is auth
+                    and r["method"] == method]
             if not mine:
                 continue
             ego: dict[str, int] = defaultdict(int)
@@ -86,7 +88,7 @@ def attacks(runs: list[dict[str, Any]]) -> str:
                         ego[reason] += n
             delivered = sum(ego.values())
             reasons = ", ".join(f"{k} {v}" for k, v in sorted(ego.items()) if k != "accepted") or "-"
-            out.append(f"| {cond} | {'on' if auth else 'off'} | {len(mine)} | {sum(r['attack_frames_sent'] for r in mine)} | "
+            out.append(f"| {cond} | {'on' if auth else 'off'} | {method} | {len(mine)} | {sum(r['attack_frames_sent'] for r in mine)} | "
                        f"{delivered} | {ego['accepted']} | {reasons} | {_mean(mine, 'driving_score'):.1f} | "
                        f"{_mean(mine, 'route_completion'):.1f} | {sum(r['collisions'] for r in mine)} |")
     return "\n".join(out) + "\n"
