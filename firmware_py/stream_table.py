@@ -50,7 +50,7 @@ class StreamTable(Generic[T]):
         entry = self._entries.get(key)
         return entry.cycle if entry is not None else None
 
-    def keys(self) -> list[int]:
+    def stream_keys(self) -> list[int]:
         return list(self._entries)
 
     def _fresh(self, entry: Entry[T], cycle: int) -> bool:

@@ -34,7 +34,13 @@ import can
 
 from firmware_py.can.codec import Codec
 from firmware_py.can.ids import BROADCAST, MESSAGE_KEY_MASK
-from firmware_py.can.messages import CLASSES, Bare, CooperationMessage, ObjectReport, ReportedObject
+from firmware_py.can.messages import (
+    CLASSES,
+    Bare,
+    CooperationMessage,
+    ObjectReport,
+    ReportedObject,
+)
 from firmware_py.can.rejection import Rejection
 from firmware_py.can.secoc import trailer_layouts
 from hil_sim.faults import copy_frame

@@ -30,7 +30,14 @@ import yaml
 
 from firmware_py.can.codec import Codec
 from hil_sim.faults import FaultConfig, FaultConfigError, FaultyBus
-from hil_sim.faults_attackers import Attacker, BabblingNode, Replayer, Spoofer, phantom_bare, phantom_object
+from hil_sim.faults_attackers import (
+    Attacker,
+    BabblingNode,
+    Replayer,
+    Spoofer,
+    phantom_bare,
+    phantom_object,
+)
 
 ATTACKER_KINDS = ("babbler", "spoofer", "replayer")
 

@@ -8,8 +8,8 @@ import dataclasses
 import json
 
 import pytest
-
 from conftest import run_cli
+
 from firmware_py.can.candump_log import LogStats, read_candump
 from firmware_py.config import NodeConfig
 from hil_sim.eval_report import aggregate, table_markdown
@@ -123,7 +123,7 @@ def test_a_babbler_raises_the_bus_load_and_a_flood_starves_the_nodes(tmp_path):
                    cycles=30)
     flood = short(tmp_path, "flood", plan=plan(arbitration=True, attackers=[{"kind": "babbler", "per_cycle": 400}]),
                   cycles=30)
-    assert base["bus_load_mean"] < 3 < 30 < babble["bus_load_mean"] < 60 and flood["bus_load_mean"] > 95
+    assert base["bus_load_mean"] < 3 and 30 < babble["bus_load_mean"] < 60 and flood["bus_load_mean"] > 95
     senders = babble["details"]["faults"]["arbitration"]["senders"]
     assert senders["node1"]["sent"] == senders["node1"]["queued"]  # below saturation nobody loses a frame
     assert babble["details"]["faults"]["rx_rejected_by_reason"]["unknown_id"] == 2 * 100 * 29  # the last: unread

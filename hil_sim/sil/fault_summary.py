@@ -54,9 +54,8 @@ def degradation(runs: list[dict[str, Any]]) -> str:
     worse_all = []
     for sc in [*scenarios, "all"]:
         for cond in conds:
-            def pick(method: str) -> list[dict[str, Any]]:
-                return [r for s in scenarios for r in cell[(s, cond, method)] if sc in ("all", s)]
-            nc, uc = pick("no_comm"), pick("uncap")
+            nc, uc = ([r for s in scenarios for r in cell[(s, cond, method)] if sc in ("all", s)]
+                      for method in ("no_comm", "uncap"))
             if not nc or not uc:
                 continue
             by_seed = {(r["scenario"], r["seed"]): r for r in nc}

@@ -247,7 +247,7 @@ class StalePeers:
     def update(self, nodes: dict[int, VehicleNode]) -> None:
         for address, node in nodes.items():
             cycle = node.cycle
-            for peer in node.peers.keys():
+            for peer in node.peers.stream_keys():
                 if peer == address:
                     continue
                 last = node.peers.last_cycle(peer)

@@ -27,7 +27,11 @@ from firmware_py.clock import SimulatedClock
 from firmware_py.config import NodeConfig
 from firmware_py.model_worker_child import WorkerSpec
 from firmware_py.node import VehicleNode
-from firmware_py.planning.async_planner import WORKER_SPEC_FN, WORKER_SPEC_INIT, AsyncLlmPlanner
+from firmware_py.planning.async_planner import (
+    WORKER_SPEC_FN,
+    WORKER_SPEC_INIT,
+    AsyncLlmPlanner,
+)
 from firmware_py.planning.config import PlannerConfig, PlannerKind
 from firmware_py.planning.rules import RulesPlanner
 from hil_sim.faults_plan import FaultPlan
