@@ -48,26 +48,17 @@ def _options(n: int) -> Any:
 
 
 def lockstep(n: int, sim_s: float, folder: Path) -> dict[str, Any]:
-    from hil_sim.sil.runner import build
+    from hil_sim.sil.runner import build, step_cycle
     scenario = _short_fleet(folder, sim_s)
     sim = build(str(scenario), "uncap", 0, folder / f"lockstep-{n}", _options(n))
-    world, period = sim.world, _options(n).node.period_s
+    world = sim.world
     load = os.getloadavg()[0]
     t0 = time.perf_counter()
     try:
+        cycle = 0
         while not world.done:  # runner.run_sim's loop, timed without the build and the write-out
-            for address, link in sim.links.items():
-                state, ctx = world.ego_state(address), world.route_context(address)
-                link.publish(world.t_s, state.x_m, state.y_m, state.heading_rad, state.speed_mps, state.accel_mps2,
-                             state.yaw_rate_radps, ctx.goal_xy_m, ctx.zone, ctx.zone_distance_m)
-            for node in sim.nodes.values():
-                node.step()
-            sim.recorder.after_nodes()
-            for address, link in sim.links.items():
-                command = link.read_commands()
-                if command is not None:
-                    world.apply_command(address, command)
-            world.step(period)
+            step_cycle(sim, cycle)
+            cycle += 1
         wall = time.perf_counter() - t0
         frames = sim.recorder.v2x_frames
     finally:
