@@ -85,7 +85,7 @@ class RunRecorder:
     _conf: list[float] = field(default_factory=list)
     cycles: int = 0
     _camera: Any = None
-    trace: dict[str, list[Any]] = field(default_factory=lambda: {"t_s": [], "v2x_bytes": [], "egos": []})
+    trace: dict[str, list[Any]] = field(default_factory=lambda: {"t_s": [], "v2x_bytes": [], "egos": [], "users": []})
     stale: StalePeers = field(default_factory=lambda: StalePeers())
     node_compute_s: dict[int, list[float]] = field(default_factory=dict)  # measured time of each node.step()
 
@@ -107,9 +107,22 @@ class RunRecorder:
         self.trace["t_s"].append(round(t, 6))
         self.trace["v2x_bytes"].append(cycle_bytes)
         self.trace["egos"].append({str(e): self._ego_row(e) for e in self.world.egos})
+        self._record_users()
         self._record_perception()
         killed = self.wiring.killed if self.wiring is not None else {}
         self.stale.update({a: n for a, n in self.nodes.items() if a not in killed})
+
+    def _record_users(self) -> None:
+        """Ground truth for the BEV animation: per cycle [id, kind, x, y, yaw, length, width] of every
+        road user; once, the CAVs, the egos and the lane centre lines."""
+        if "lanes" not in self.trace:
+            self.trace["cavs"] = list(self.world.cav_ids)
+            self.trace["ego_ids"] = list(self.world.egos)
+            self.trace["lanes"] = [{"id": lane.id, "width_m": lane.width_m,
+                                    "points": [[round(float(x), 2), round(float(y), 2)] for x, y in lane.centre.points]}
+                                   for lane in self.world.layout.lanes.values()]
+        self.trace["users"].append([[u.id, str(u.kind), round(u.x_m, 2), round(u.y_m, 2), round(u.yaw_rad, 3),
+                                     round(u.length_m, 2), round(u.width_m, 2)] for u in self.world.road_users()])
 
     def _account_images(self) -> int:
         """The `images` method: each selected helper's camera frame, JPEG-encoded, counted, not sent
