@@ -30,7 +30,7 @@ test-host:
 # The tests marked socketcan, inside a VM with a real vcan0 (this host's kernel has no CAN).
 test-vm:
 	@if command -v qemu-system-x86_64 >/dev/null && [ -s vm/vmlinux ]; then \
-	  vcan_setup/run-in-vm.sh $(CURDIR)/$(PY) -m pytest -m socketcan -p no:cacheprovider; rc=$$?; \
+	  VM_CPUS=$${VM_CPUS:-2} VM_TIMEOUT=$${VM_TIMEOUT:-1500} vcan_setup/run-in-vm.sh $(CURDIR)/$(PY) -m pytest -m socketcan -p no:cacheprovider; rc=$$?; \
 	  if [ $$rc -eq 5 ]; then echo "no socketcan tests collected"; rc=0; fi; exit $$rc; \
 	else echo "SKIPPED socketcan tests: no host vcan0 and no VM runner (see vcan_setup/README.md)"; fi
 
