@@ -13,3 +13,18 @@ def hang_forever(state, payload):
 
 def crash(state, payload):
     os._exit(3)
+
+
+def die_once_then_square(job):
+    """An eval job whose first worker dies (os._exit, as an OOM kill would end it); the retry succeeds."""
+    marker, x = job
+    if not os.path.exists(marker):
+        open(marker, "w").close()
+        os._exit(9)
+    return x * x
+
+
+def square_or_always_die(job):
+    if job < 0:
+        os._exit(9)
+    return job * job

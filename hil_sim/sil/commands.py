@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing
 import sys
 import time
 from pathlib import Path
@@ -111,8 +110,13 @@ def _one(job: tuple[str, str, int, str, Any]) -> dict[str, Any]:
     return run_sim(scenario, method, seed, Path(out), options)
 
 
+def _describe(job: tuple[str, str, int, str, Any]) -> str:
+    return f"{job[0]} {job[1]} seed {job[2]} ({job[3]})"
+
+
 def run_eval_command(args: argparse.Namespace) -> int:
     from hil_sim.eval_report import aggregate, table_markdown
+    from hil_sim.sil.eval_pool import EvalWorkerDied, run_jobs
     from hil_sim.sil.eval_plots import write_eval_plots
     try:
         conditions = fault_cli.conditions(args)
@@ -125,14 +129,16 @@ def run_eval_command(args: argparse.Namespace) -> int:
             for name, plan in conditions for sc in args.scenarios for m in args.methods for s in _seeds(args.seeds)]
     runs: list[dict[str, Any]] = []
     t0 = time.monotonic()
-    ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(max(1, args.jobs), maxtasksperchild=1) as pool:
-        for i, metrics in enumerate(pool.imap_unordered(_one, jobs), start=1):
+    try:
+        for i, metrics in enumerate(run_jobs(_one, jobs, args.jobs, describe=_describe), start=1):
             runs.append(metrics)
             elapsed = time.monotonic() - t0
             bar = "#" * int(30 * i / len(jobs))
             print(f"\r[{bar:<30}] {i}/{len(jobs)} runs, {elapsed:.0f} s, last: {metrics['scenario']} "
                   f"{metrics['method']} seed {metrics['seed']}", end="", file=sys.stderr, flush=True)
+    except EvalWorkerDied as exc:
+        print(f"\nuncap eval: {exc}; {len(runs)} of {len(jobs)} runs finished, nothing written", file=sys.stderr)
+        return 1
     print(file=sys.stderr)
     order = [name for name, _ in conditions]
     runs.sort(key=lambda r: (order.index(r["faults"]) if r["faults"] in order else len(order), r["scenario"],
