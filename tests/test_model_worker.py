@@ -39,6 +39,9 @@ def work(state: dict[str, int], payload: object) -> object:
         os._exit(7)
     if payload == "raise":
         raise ValueError("bad prompt")
+    if isinstance(payload, tuple) and payload[0] == "delay":  # ("delay", x, seconds): a model that takes time
+        time.sleep(payload[2])
+        payload = payload[1]
     if isinstance(payload, tuple) and payload[0] == "slow":
         time.sleep(payload[1])
         return "slow done"
@@ -106,7 +109,8 @@ def submit_now(w: ModelWorker, payload: object, deadline_in_s: float = 10.0, sce
 def test_results_arrive_in_a_later_poll_and_the_model_loads_once(make_worker) -> None:
     w = make_worker(WorkerSpec("test_model_worker:work", "test_model_worker:load_model", (3,)))
     p = Poller(w)
-    ids = [submit_now(w, x) for x in (1, 2, 3)]
+    # 0.5 s per request: a result in the poll right after submitting would mean submit waited for it
+    ids = [submit_now(w, ("delay", x, 0.5)) for x in (1, 2, 3)]
     assert None not in ids
     assert p.poll() == []  # not in the same tick
     p.until(lambda: len(p.results) == 3)
