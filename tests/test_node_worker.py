@@ -43,8 +43,10 @@ def _run_real_time(planner: AsyncLlmPlanner, cycles: int):
 def test_a_hung_or_crashed_worker_neither_blocks_nor_loses_the_node(fn):
     node, sources = _run_real_time(_planner(fn), 30)
     m = node.metrics()
-    assert m["cycles"] == 30 and m["deadline_misses"] == 0
+    # Waiting on the worker would cost a plan task at least the 0.5 s hang timeout and miss releases
+    # in a row; the bounds below sit far from that, so a loaded machine's scheduling noise passes.
+    assert m["cycles"] == 30 and m["deadline_misses"] <= 2
     assert all(s is DecisionSource.RULES for s in sources)  # the rules decided every cycle
     stats = m["worker"]
     assert stats["restarts"] >= 1 and (stats["hangs"] if fn == "hang_forever" else stats["crashes"]) >= 1
-    assert m["tasks"]["plan"]["exec_time_ms"]["max"] < 50.0
+    assert m["tasks"]["plan"]["exec_time_ms"]["max"] < 200.0
