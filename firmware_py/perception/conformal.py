@@ -93,20 +93,26 @@ def refit(pairs: Iterable[tuple[Sequence[float], int]], model: str, created: str
                              model_sha256=model_sha256, created=created, notes=notes, extra=dict(extra))
 
 
-def load_scores(path: str | Path) -> CalibrationScores:
-    p = Path(path)
+def read_calibration_json(p: Path, what: str, make_with: str, fmt: str, required: tuple[str, ...]) -> dict[str, Any]:
+    """A calibration file's JSON object with its format and required keys checked; errors name the file and key."""
     try:
         raw = json.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise CalibrationError(f"{p}: calibration scores not found (make them with "
-                               f"`python -m firmware_py.perception.refit`)") from None
+        raise CalibrationError(f"{p}: {what} not found (make it with `{make_with}`)") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise CalibrationError(f"{p}: cannot read calibration scores ({exc})") from None
-    if not isinstance(raw, dict) or raw.get("format") != SCORES_FORMAT:
-        raise CalibrationError(f"{p}: key 'format' must be {SCORES_FORMAT!r}")
-    for key in ("model", "created", "scores", "n_scores"):
+        raise CalibrationError(f"{p}: cannot read {what} ({exc})") from None
+    if not isinstance(raw, dict) or raw.get("format") != fmt:
+        raise CalibrationError(f"{p}: key 'format' must be {fmt!r}")
+    for key in required:
         if key not in raw:
             raise CalibrationError(f"{p}: key {key!r} missing")
+    return raw
+
+
+def load_scores(path: str | Path) -> CalibrationScores:
+    p = Path(path)
+    raw = read_calibration_json(p, "calibration scores", "python -m firmware_py.perception.refit", SCORES_FORMAT,
+                                ("model", "created", "scores", "n_scores"))
     try:
         scores = np.sort(np.asarray(raw["scores"], dtype=np.float64))
     except (TypeError, ValueError):

@@ -26,7 +26,7 @@ from scipy.optimize import isotonic_regression
 
 from firmware_py.can.messages import CLASSES
 
-from .conformal import CalibrationError
+from .conformal import CalibrationError, read_calibration_json
 
 ISOTONIC_FORMAT = "uncap-top1-isotonic/1"
 
@@ -75,18 +75,8 @@ def fit(pairs: Iterable[tuple[Sequence[float], int]], model: str, created: str, 
 
 def load_fit(path: str | Path) -> IsotonicFit:
     p = Path(path)
-    try:
-        raw = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise CalibrationError(f"{p}: isotonic calibration not found (make it with "
-                               f"`python -m models.calibration.calibrate`)") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise CalibrationError(f"{p}: cannot read the isotonic calibration ({exc})") from None
-    if not isinstance(raw, dict) or raw.get("format") != ISOTONIC_FORMAT:
-        raise CalibrationError(f"{p}: key 'format' must be {ISOTONIC_FORMAT!r}")
-    for key in ("model", "created", "n", "step_scores", "step_rates"):
-        if key not in raw:
-            raise CalibrationError(f"{p}: key {key!r} missing")
+    raw = read_calibration_json(p, "the isotonic calibration", "python -m models.calibration.calibrate",
+                                ISOTONIC_FORMAT, ("model", "created", "n", "step_scores", "step_rates"))
     try:
         xs = np.asarray(raw["step_scores"], dtype=np.float64)
         ys = np.asarray(raw["step_rates"], dtype=np.float64)
