@@ -44,6 +44,7 @@ a stuff bit that follows BRS) at the data rate.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 # Legal payload length -> DLC code (ISO 11898-1 table 5).
@@ -217,9 +218,17 @@ def _check(arbitration_id: int, data_len: int, is_extended: bool, is_fd: bool) -
 
 
 def frame_bits(
-    arbitration_id: int, data: bytes, *, is_extended: bool, is_fd: bool, brs: bool = True
+    arbitration_id: int, data: bytes | bytearray | memoryview, *, is_extended: bool, is_fd: bool, brs: bool = True
 ) -> FrameBits:
     """Exact wire length of a data frame. `brs` is ignored for Classical CAN."""
+    return _frame_bits(arbitration_id, bytes(data), bool(is_extended), bool(is_fd), bool(brs))
+
+
+@functools.lru_cache(maxsize=8192)
+def _frame_bits(arbitration_id: int, data: bytes, is_extended: bool, is_fd: bool, brs: bool) -> FrameBits:
+    # Cached: on a shared bus every receiver times the same frame (N nodes in one lock-step process,
+    # a babbler's identical frames) and the stuff-bit walk costs about 30 us in Python. The result is
+    # a frozen value of the arguments alone; an illegal length raises and is not cached.
     n = len(data)
     _check(arbitration_id, n, is_extended, is_fd)
     payload = int.from_bytes(data, "big")
