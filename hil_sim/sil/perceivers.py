@@ -71,38 +71,28 @@ class CameraPerceiver:
     conformal calibration (firmware_py.perception.pipeline)."""
 
     def __init__(self, world: World, address: int, seed: int, model: Path, scores: Path) -> None:
-        import numpy as np
-
-        from firmware_py.perception.camera_model import CameraModel
-        from firmware_py.perception.conformal import ConformalCalibrator
-        from firmware_py.perception.detector import OnnxDetector
-        from firmware_py.perception.pipeline import CameraPerception
-        from firmware_py.perception.tracker import Tracker
         from hil_sim.camera import Camera, Renderer
+        from hil_sim.sil.world_camera import camera_perception
 
-        self.world, self.address, self.seed, self._np = world, address, seed, np
+        self.world, self.address, self.seed = world, address, seed
         self.renderer = Renderer(Camera(), noise_seed=seed * 1000 + address)
-        camera = CameraModel.from_intrinsics_mount(self.renderer.camera.intrinsics, self.renderer.camera.mount)
-        self.pipeline = CameraPerception(OnnxDetector(model), camera, ConformalCalibrator.from_file(scores), Tracker())
+        self.pipeline = camera_perception(self.renderer.camera, model, scores)
         self.render_ms: list[float] = []
         self.frames = 0
 
     def perceive(self, inputs: CycleInputs) -> list[PerceivedObject]:
         import time
 
+        import numpy as np
+
         from firmware_py.perception.camera_model import VehiclePose
-        from hil_sim.camera import Kind, Prop
-        from hil_sim.camera import RoadUser as DrawnUser
+        from hil_sim.sil.world_camera import render_cav
 
         ego = inputs.ego
-        users = [DrawnUser(u.id, str(u.kind), u.x_m, u.y_m, u.yaw_rad, u.length_m, u.width_m, u.height_m)
-                 for u in self.world.road_users() if u.id != self.address]
-        props = [Prop(Kind.BUILDING, b.x_m, b.y_m, b.yaw_rad, b.length_m, b.width_m, b.height_m)
-                 for b in self.world.occluders()]
         pose = VehiclePose(ego.x_m, ego.y_m, ego.heading_rad)
         t0 = time.perf_counter()  # render time is the simulator's cost, reported, never a core input
-        frame = self.renderer.render(pose, users, props=props,
-                                     rng=self._np.random.default_rng([self.seed, self.address, inputs.cycle]))
+        frame = render_cav(self.renderer, self.world, self.address, pose,
+                           rng=np.random.default_rng([self.seed, self.address, inputs.cycle]))
         self.render_ms.append((time.perf_counter() - t0) * 1e3)
         self.frames += 1
         return self.pipeline.perceive(frame.image, pose, inputs.t_s, self.address)

@@ -70,19 +70,14 @@ class CameraPublisher:
 
     def publish(self, writers: dict[int, ShmFrameWriter], cycle: int, t_s: float) -> None:
         from firmware_py.perception.camera_model import VehiclePose
-        from hil_sim.camera import Kind, Prop
-        from hil_sim.camera import RoadUser as DrawnUser
+        from hil_sim.sil.world_camera import render_cav
 
         w = self.world
-        users = w.road_users()
-        props = [Prop(Kind.BUILDING, b.x_m, b.y_m, b.yaw_rad, b.length_m, b.width_m, b.height_m) for b in w.occluders()]
         for address in self.cavs:
             s = w.ego_state(address)
-            drawn = [DrawnUser(u.id, str(u.kind), u.x_m, u.y_m, u.yaw_rad, u.length_m, u.width_m, u.height_m)
-                     for u in users if u.id != address]
             t0 = time.perf_counter()
-            frame = self.renderers[address].render(VehiclePose(s.x_m, s.y_m, s.heading_rad), drawn, props=props,
-                                                   rng=np.random.default_rng([self.seed, address, cycle]))
+            frame = render_cav(self.renderers[address], w, address, VehiclePose(s.x_m, s.y_m, s.heading_rad),
+                               rng=np.random.default_rng([self.seed, address, cycle]))
             self.render_s.append(time.perf_counter() - t0)
             writers[address].write(pack_image(w.t_s, (s.x_m, s.y_m, s.heading_rad), frame.image), t_s)
 

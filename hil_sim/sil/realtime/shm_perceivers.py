@@ -66,18 +66,13 @@ class ShmSensorPerceiver(_ShmPerceiver):
 
 class ShmCameraPerceiver(_ShmPerceiver):
     def __init__(self, channel: str, address: int, model: Path, scores: Path) -> None:
-        from firmware_py.perception.camera_model import CameraModel
-        from firmware_py.perception.conformal import ConformalCalibrator
-        from firmware_py.perception.detector import OnnxDetector
-        from firmware_py.perception.pipeline import CameraPerception
-        from firmware_py.perception.tracker import Tracker
         from hil_sim.camera import Camera
+        from hil_sim.sil.world_camera import camera_perception
 
         super().__init__(channel, address)
         camera = Camera()  # the same default camera the world renders with
         self.width_px, self.height_px = camera.intrinsics.width_px, camera.intrinsics.height_px
-        model_cam = CameraModel.from_intrinsics_mount(camera.intrinsics, camera.mount)
-        self.pipeline = CameraPerception(OnnxDetector(model), model_cam, ConformalCalibrator.from_file(scores), Tracker())
+        self.pipeline = camera_perception(camera, model, scores)
         self.detector_ms = SampleWindow()
 
     def _objects(self, data: bytes, t_s: float) -> list[PerceivedObject]:
