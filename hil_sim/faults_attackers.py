@@ -80,9 +80,10 @@ class BabblingNode:
     def __post_init__(self) -> None:
         self._rng = random.Random(self.seed)
 
-    def step(self, bus: can.BusABC, t_s: float) -> None:
+    def step(self, bus: can.BusABC, t_s: float, n: int | None = None) -> None:
+        """One cycle's `per_cycle` frames, or `n` of them (the real-time SIL spreads a cycle's over it)."""
         self.counts["heard"] += sum(1 for _ in _drain(bus))
-        for _ in range(self.per_cycle):
+        for _ in range(self.per_cycle if n is None else n):
             payload = self._rng.getrandbits(8 * self.length).to_bytes(self.length, "little")
             _send(bus, can.Message(arbitration_id=self.arbitration_id, is_extended_id=self.extended, is_fd=True,
                                    bitrate_switch=True, data=payload), self.counts)

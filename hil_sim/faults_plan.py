@@ -60,15 +60,17 @@ class FaultPlan:
     def applies_to(self, address: int) -> bool:
         return self.nodes is None or address in self.nodes
 
-    def bus_for(self, address: int, inner: can.BusABC, now: Callable[[], float], **kw: Any) -> can.BusABC:
-        """The node's view of the cooperation bus: `inner` itself when no bus fault applies to it."""
+    def bus_for(self, address: int, inner: can.BusABC, now: Callable[[], float], *,
+                factory: type[FaultyBus] = FaultyBus, **kw: Any) -> can.BusABC:
+        """The node's view of the cooperation bus: `inner` itself when no bus fault applies to it.
+        `factory`: the FaultyBus class (the real-time SIL passes its thread-safe subclass)."""
         if not self.applies_to(address) or (self.rx is None and self.tx is None):
             return inner
         # each node its own random stream, reproducible from the plan's seed and the address
         def seeded(c: FaultConfig | None, salt: int) -> FaultConfig | None:
             return None if c is None else FaultConfig(**{**vars(c), "seed": c.seed * 1000 + 2 * address + salt})
         rx, tx = seeded(self.rx, 0), seeded(self.tx, 1)
-        return FaultyBus(inner, rx or FaultConfig(), now, rx=rx is not None, tx=tx is not None, tx_faults=tx, **kw)
+        return factory(inner, rx or FaultConfig(), now, rx=rx is not None, tx=tx is not None, tx_faults=tx, **kw)
 
     def attackers(self, codec: Codec) -> list[Attacker]:
         return [make_attacker(spec, codec, f"faults.attackers[{i}]") for i, spec in enumerate(self.attacker_specs)]

@@ -78,8 +78,8 @@ def test_a_short_realtime_run_on_udp_multicast_writes_every_metric_and_both_buse
 def test_realtime_flags_are_refused_without_realtime_and_on_the_virtual_bus():
     out = run_cli("sim", "hw_merge", "--duration", "3")
     assert out.returncode == 2 and "--realtime" in out.stderr
-    out = run_cli("sim", "hw_merge", "--realtime", "--faults", "drop=0.1")
-    assert out.returncode == 2 and "lock-step options" in out.stderr
+    out = run_cli("sim", "hw_merge", "--realtime", "--plots")
+    assert out.returncode == 2 and "lock-step runs" in out.stderr
     with pytest.raises(ValueError, match="udp_multicast or socketcan"):
         BusMap("virtual", "x", (1, 2))
 

@@ -19,10 +19,13 @@ def run_realtime_command(args: argparse.Namespace, options: Any, summary: Callab
     if args.duration is not None and not args.duration > 0:
         print(f"uncap sim: --duration must be > 0 seconds, got {args.duration}", file=sys.stderr)
         return 2
-    if getattr(args, "faults", None) or getattr(args, "attacker", None) or getattr(args, "no_auth", False):
-        print("uncap sim: --faults, --attacker and --no-auth are lock-step options (hil_sim/sil/fault_wiring.py); "
-              "a real-time run has no fault layer", file=sys.stderr)
+    from hil_sim.sil import fault_cli
+    try:  # --faults / --attacker / --no-auth as lock-step's (a bad key is refused with its name)
+        (name, plan), = fault_cli.conditions(args)
+    except ValueError as exc:
+        print(f"uncap sim: {exc}", file=sys.stderr)
         return 2
+    options = fault_cli.apply(options, args, name, plan)
     if args.plots:
         print("uncap sim: --plots is for lock-step runs (a real-time run writes metrics.json, bus.log, trace.json)",
               file=sys.stderr)
@@ -45,6 +48,13 @@ def run_realtime_command(args: argparse.Namespace, options: Any, summary: Callab
     print(f"real time ({args.bus}, not deterministic): deadline misses {metrics['deadline_misses']}, "
           f"cycle jitter p99 {metrics['cycle_jitter_p99_ms']:.2f} ms, planner p50/p99 "
           f"{_ms(metrics['planner_latency_p50_ms'])}/{_ms(metrics['planner_latency_p99_ms'])} ms")
+    if metrics["faults"] != "none":
+        f = metrics["details"]["faults"]
+        babbled = sum(a.get("sent", 0) for a in f["attackers"] if a["kind"] == "babbler")
+        print(f"faults {metrics['faults']}: frames dropped {metrics['fault_frames_dropped']}, delayed "
+              f"{metrics['fault_frames_delayed']}, rejected by the nodes {metrics['rx_rejected']}; attack frames "
+              f"sent {metrics['attack_frames_sent']} (babbled {babbled}), delivered {metrics['attack_frames_delivered']},"
+              f" accepted {metrics['attack_frames_accepted']}; killed {[k['node'] for k in f['killed']] or 'none'}")
     print(f"wrote {out}/metrics.json, {out}/bus.log, {out}/run.json (process logs in {out}/rt/)")
     return 0
 

@@ -17,8 +17,9 @@ Differences from lock-step (hil_sim/sil/run_metrics.py), all from measuring inst
   (it missed them) are left out and counted in details.perception_ticks_missed.
 * total_bandwidth_kb counts the cooperation frames the tap saw; for `images` the JPEGs are not
   accounted (lock-step accounts them), said in details.
-* fault keys (issue 8): no fault layer runs in real time: `faults` "none", rx_rejected summed over
-  the nodes, the fault and attack counts 0, stale_peer_max_age_periods None (not tracked).
+* fault keys (issue 8): lock-step's definitions, from the nodes' fault layers, the attacker
+  processes and the kills (fault_metrics.py; a killed node's counts died with it, so the sums it
+  could have added to are None). details.faults as lock-step's; details.killed the kills.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ import statistics
 from typing import Any
 
 from hil_sim.metric_keys import ALL_KEYS, FAULT_KEYS
+from hil_sim.sil.realtime.fault_metrics import fault_figures
 from hil_sim.sil.realtime.spec import RtSpec
 from hil_sim.sil.run_metrics import _percentile
 
@@ -53,7 +55,9 @@ def perception_confidence(truth: dict[str, dict[str, list[list[float]]]],
 
 
 def assemble(spec: RtSpec, world: dict[str, Any], nodes: dict[int, dict[str, Any]], tap: dict[str, Any],
-             exit_codes: dict[str, int | None]) -> dict[str, Any]:
+             exit_codes: dict[str, int | None], attackers: list[dict[str, Any]] | None = None,
+             killed: list[dict[str, Any]] | None = None) -> dict[str, Any]:
+    """`nodes`: the stats of the nodes that wrote them (not those killed: `killed`)."""
     egos = [e for e in spec.egos if e in nodes]
     scores = list(world["scores"].values())
     node_m = {a: n["metrics"] for a, n in nodes.items()}
@@ -85,11 +89,8 @@ def assemble(spec: RtSpec, world: dict[str, Any], nodes: dict[int, dict[str, Any
         "shield_overrides": sum(nodes[e]["decisions"]["override_cycles"] for e in egos),
     }
     assert tuple(out) == ALL_KEYS, "metrics.json keys drifted from hil_sim.metric_keys"
-    # issue 8's fault keys: a real-time run has no fault layer and no attackers
-    out.update({"faults": "none", "rx_rejected": sum(m["rx"]["rejected"] for m in node_m.values()),
-                "fault_frames_dropped": 0, "fault_frames_delayed": 0, "attack_frames_sent": 0,
-                "attack_frames_delivered": 0, "attack_frames_accepted": 0, "attack_fraction_rejected": None,
-                "stale_peer_max_age_periods": None})
+    fault_flat, fault_details = fault_figures(spec, nodes, attackers or [], killed or [])
+    out.update(fault_flat)
     assert set(FAULT_KEYS) <= set(out), "fault keys drifted from hil_sim.metric_keys"
     out["details"] = {
         "mode": "realtime", "deterministic": False, "interface": spec.interface, "perception": spec.perception,
@@ -98,7 +99,7 @@ def assemble(spec: RtSpec, world: dict[str, Any], nodes: dict[int, dict[str, Any
         "world_perception": world["perception"], "commands_received": world["commands_received"],
         "collisions": world["collision_list"], "scores": world["scores"], "egos": world["egos"],
         "bus": {k: tap[k] for k in ("frames_by_bus", "v2x_senders")},
-        "exit_codes": exit_codes,
+        "exit_codes": exit_codes, "killed": killed or [], "faults": fault_details,
         "perception_ticks_missed": missed,
         "image_bytes": "not accounted in real time" if spec.method == "images" else 0,
         "nodes": {str(a): {"cycles": m["cycles"], "deadline_misses": m["deadline_misses"],

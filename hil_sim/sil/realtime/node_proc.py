@@ -6,12 +6,17 @@ receive, on the cooperation bus and its CAV's vehicle bus (hil_sim/sil/realtime/
 perception reads the CAV's shared-memory channel (shm_perceivers.py). The LLM planner, if asked
 for, runs in the real model-worker process (firmware_py.model_worker), not the lock-step stand-in.
 
+A fault plan (spec.faults) puts its bus faults under the node's cooperation bus and records the
+node's verdicts on frames an attacker may have sent (node_faults.py); `--no-auth` is spec.auth.
+
 Runs from the parent's go time until SIGTERM (or until its parent is gone), then writes
-rt/node-ADDR.json: node.metrics() plus the planner's decisions, for the parent to merge.
+rt/node-ADDR.json: node.metrics() plus the planner's decisions and the fault figures, for the
+parent to merge. (A node the plan kills gets SIGKILL and writes nothing.)
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
 import sys
@@ -25,6 +30,7 @@ from firmware_py.planning.async_planner import AsyncLlmPlanner
 from firmware_py.planning.config import PlannerConfig, PlannerKind
 from firmware_py.planning.rules import RulesPlanner
 from hil_sim.sil.methods import stages_for
+from hil_sim.sil.realtime.node_faults import NodeFaults
 from hil_sim.sil.realtime.shm_perceivers import ShmCameraPerceiver, ShmSensorPerceiver
 from hil_sim.sil.realtime.spec import RtSpec, mark_ready, wait_for_go, write_json_atomic
 from hil_sim.sil.runner import CALIBRATION, DETECTOR, SimOptions, sil_node_config
@@ -70,21 +76,24 @@ class _Record:
 
 def main(argv: list[str]) -> int:
     spec, address = RtSpec.read(Path(argv[0])), int(argv[1])
-    options = SimOptions(planner=spec.planner, perception=spec.perception, params=spec.params)
+    options = SimOptions(planner=spec.planner, perception=spec.perception, params=spec.params,
+                         node=dataclasses.replace(SimOptions().node, auth=spec.auth))
     config = sil_node_config(options, address, spec.method)
     buses = spec.buses
-    v2x, vehicle = buses.open_cooperation(), buses.open_vehicle(address)
+    clock = MonotonicClock()
+    faults = NodeFaults(spec.fault_plan(), address)  # the plan's bus faults on this node's cooperation bus
+    v2x, vehicle = faults.wrap(buses.open_cooperation(), clock.now), buses.open_vehicle(address)
     shm = spec.shm_name(address)
     perceiver = (ShmCameraPerceiver(shm, address, DETECTOR, CALIBRATION) if spec.perception == "camera"
                  else ShmSensorPerceiver(shm, address))
     cooperation, fuser = stages_for(spec.method, address)
     planner = _planner(spec, address)
-    clock = MonotonicClock()
     node = VehicleNode(config, v2x, vehicle, clock, cooperation=cooperation, fuser=fuser, perceiver=perceiver,
                        planner=planner, threaded_rx=True)
     stop = threading.Event()
     decisions = _Record(planner, fuser, perceiver, address in spec.egos, stop)
     node.scheduler.add_task("sil_record", decisions, 5, budget_s=0.002)  # after plan (same order, added later)
+    faults.attach(node)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     try:
@@ -96,7 +105,8 @@ def main(argv: list[str]) -> int:
     finally:
         node.close()
         stats = {"metrics": node.metrics(), "decisions": decisions.summary(), "scenes": decisions.scenes,
-                 "fuser": fuser.metrics() if hasattr(fuser, "metrics") else {}, "pid": os.getpid()}
+                 "fuser": fuser.metrics() if hasattr(fuser, "metrics") else {}, "pid": os.getpid(),
+                 "faults": faults.stats()}
         write_json_atomic(spec.rt_dir / f"node-{address}.json", stats)
         for stage in (planner, perceiver):
             close = getattr(stage, "close", None)

@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from hil_sim.faults_plan import FaultPlan
 from hil_sim.sil.realtime.buses import BusMap
 
 
@@ -37,6 +38,9 @@ class RtSpec:
     duration_s: float | None = None  # None: until the scenario ends (time limit, or every CAV done)
     period_s: float = 0.1
     node_phase_s: float = 0.03
+    auth: bool = True  # SecOC on every node (`--no-auth` turns it off)
+    faults: dict[str, Any] | None = None  # the run's fault plan, FaultPlan.describe() (seeds already mixed)
+    faults_name: str = "none"  # the condition's name in metrics.json
 
     @property
     def rt_dir(self) -> Path:
@@ -45,6 +49,9 @@ class RtSpec:
     @property
     def buses(self) -> BusMap:
         return BusMap(self.interface, self.channel, tuple(self.cavs))
+
+    def fault_plan(self) -> FaultPlan | None:
+        return FaultPlan.from_dict(self.faults, "spec.faults") if self.faults is not None else None
 
     def shm_name(self, address: int) -> str:
         return f"uncap-{self.run_id}-cav{address}"

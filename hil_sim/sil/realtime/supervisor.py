@@ -6,7 +6,10 @@ which `python -m hil_sim.sil.realtime.world_proc SPEC` runs as well; logs in OUT
 world to end the run. Then it sends SIGTERM to each node by its PID, waits for each (SIGKILL, to
 its own children only, after `stop_timeout_s`), merges the stats files each process wrote into
 OUT/metrics.json (hil_sim/sil/realtime/metrics.py), and removes the shared memory, whatever
-happened. Real time is not deterministic: two runs with the same seed differ in timing, so in
+happened. A fault plan (`--faults`, `--attacker`, or the scenario's `faults:` key) adds one
+process per attacker (attacker_proc.py), puts each node's bus faults in that node's process
+(node_faults.py), and has this parent SIGKILL node ADDR's process `at_s` seconds after go for
+each `kill` entry: the rest run on, and the killed node is listed in details.killed. Real time is not deterministic: two runs with the same seed differ in timing, so in
 which cycle a node sees a frame, and so possibly in what it decides.
 """
 
@@ -27,8 +30,10 @@ from typing import Any
 
 from firmware_py.can.candump_log import CandumpWriter
 from firmware_py.perception.shm_frames import create_channel, unlink_channel
+from hil_sim.faults_attackers import kill_process
+from hil_sim.faults_plan import FaultPlan
 from hil_sim.scenarios import load_scenario
-from hil_sim.sil.realtime import node_proc, world_proc
+from hil_sim.sil.realtime import attacker_proc, node_proc, world_proc
 from hil_sim.sil.realtime.metrics import assemble
 from hil_sim.sil.realtime.publishers import slot_bytes
 from hil_sim.sil.realtime.spec import RtSpec, write_json_atomic
@@ -43,14 +48,23 @@ class RealtimeRunError(RuntimeError):
 def make_spec(scenario: str, method: str, seed: int, out_dir: Path, *, interface: str, channel: str | None,
               options: Any, duration_s: float | None) -> RtSpec:
     from hil_sim.sil.realtime.buses import BusMap
-    world = World.from_scenario(load_scenario(scenario, **options.params), seed)
+    sc = load_scenario(scenario, **options.params)
+    world = World.from_scenario(sc, seed)
     cavs = world.cav_ids
     buses = BusMap.default(interface, channel, cavs)
+    plan = getattr(options, "faults", None)  # --faults; else the scenario's own `faults:` key, as lock-step
+    if plan is None and sc.faults:
+        plan = FaultPlan.from_dict(sc.faults, f"{sc.path.name}: faults")
+    for kill in plan.kills if plan is not None else ():
+        if kill.node not in cavs:
+            raise ValueError(f"faults.kill: node {kill.node} is not a CAV of this run (CAVs: {', '.join(map(str, cavs))})")
+    name = getattr(options, "faults_name", None) or (plan.short_name() if plan is not None else "none")
     return RtSpec(scenario=scenario, method=method, seed=seed, out_dir=str(out_dir), interface=interface,
                   channel=buses.channel, cavs=cavs, egos=tuple(world.egos), run_id=f"{os.getpid()}-{secrets.token_hex(3)}",
                   perception=options.perception, planner=options.planner, helper_planner=options.helper_planner,
                   model=options.model, params=dict(options.params), duration_s=duration_s,
-                  period_s=options.node.period_s)
+                  period_s=options.node.period_s, auth=options.node.auth,
+                  faults=plan.reseeded(seed).describe() if plan is not None else None, faults_name=name)
 
 
 def _tail(path: Path, n: int = 15) -> str:
@@ -83,6 +97,7 @@ class Children:
         self.spec = spec
         self.procs: dict[str, multiprocessing.process.BaseProcess] = {}
         self.logs: dict[str, Path] = {}
+        self.killed: list[dict[str, Any]] = []  # the plan's kills, as they happened
         self._ctx = multiprocessing.get_context("fork")
 
     def start(self, name: str, main: Callable[[list[str]], int], *args: str) -> None:
@@ -96,8 +111,9 @@ class Children:
         self.logs[name] = log
 
     def failed(self) -> str | None:
+        dead = {f"node-{k['node']}" for k in self.killed}
         for name, p in self.procs.items():
-            if p.exitcode not in (None, 0):
+            if p.exitcode not in (None, 0) and name not in dead:
                 return f"{name} (pid {p.pid}) exited with {p.exitcode}; its log {self.logs[name]}:\n{_tail(self.logs[name])}"
         return None
 
@@ -126,6 +142,14 @@ class Children:
                 p.kill()  # SIGKILL, to this child only
                 p.join(timeout=10)
 
+    def kill_due(self, kills: list[tuple[float, int]], t_s: float) -> None:
+        """SIGKILL (not SIGTERM: nothing of it runs after) each node whose time has come; reap it."""
+        while kills and kills[0][0] <= t_s:
+            at_s, address = kills.pop(0)
+            record = kill_process(self.procs[f"node-{address}"], t_s)
+            self.killed.append({"node": address, "at_s": at_s, "t_s": round(t_s, 4), "pid": record.pid,
+                                "exit_code": record.exit_code})
+
     def exit_codes(self) -> dict[str, int | None]:
         return {name: p.exitcode for name, p in self.procs.items()}
 
@@ -144,6 +168,9 @@ def run_realtime(scenario: str, method: str, seed: int, out_dir: Path, options: 
     tap: BusTap | None = None
     children = Children(spec)
     nodes = [f"node-{a}" for a in spec.cavs]
+    plan = spec.fault_plan()
+    attackers = [f"attacker-{i}" for i in range(len(plan.attacker_specs) if plan is not None else 0)]
+    kills = sorted((k.at_s, k.node) for k in plan.kills) if plan is not None else []
     try:
         for a in spec.cavs:
             channels.append(create_channel(spec.shm_name(a), slot_bytes(spec.perception)))
@@ -151,6 +178,8 @@ def run_realtime(scenario: str, method: str, seed: int, out_dir: Path, options: 
         children.start("world", world_proc.main)
         for a in spec.cavs:
             children.start(f"node-{a}", node_proc.main, str(a))
+        for i, name in enumerate(attackers):
+            children.start(name, attacker_proc.main, str(i))
         tap.start()  # its thread only after every fork
         children.wait_ready(ready_timeout_s)
         t_go = time.monotonic() + start_delay_s
@@ -160,6 +189,7 @@ def run_realtime(scenario: str, method: str, seed: int, out_dir: Path, options: 
         world = children.procs["world"]
         end = t_go + limit * 3 + 60.0  # a world that misses every other release still ends well before this
         while world.exitcode is None:
+            children.kill_due(kills, time.monotonic() - t_go)
             if (why := children.failed()) is not None:
                 raise RealtimeRunError(f"a process failed during the run: {why}")
             if time.monotonic() > end:
@@ -168,7 +198,7 @@ def run_realtime(scenario: str, method: str, seed: int, out_dir: Path, options: 
         t_end = time.monotonic() - t_go
         if world.exitcode != 0:
             raise RealtimeRunError(f"the world exited with {world.exitcode}:\n{_tail(children.logs['world'])}")
-        children.stop(nodes, stop_timeout_s)
+        children.stop(nodes + attackers, stop_timeout_s)
     finally:
         children.stop(list(children.procs), stop_timeout_s)  # no-op for those already gone
         if tap is not None:
@@ -176,16 +206,25 @@ def run_realtime(scenario: str, method: str, seed: int, out_dir: Path, options: 
         for shm in channels:
             unlink_channel(shm)
     codes = children.exit_codes()
+    dead = {k["node"] for k in children.killed}
     node_stats = {}
     for a in spec.cavs:
         path = spec.rt_dir / f"node-{a}.json"
+        if a in dead:
+            continue  # SIGKILL: it wrote nothing, and said so in details.killed
         if not path.exists():
             raise RealtimeRunError(f"node {a} wrote no stats (exit {codes[f'node-{a}']}); its log:\n"
                                    f"{_tail(children.logs[f'node-{a}'])}")
         node_stats[a] = json.loads(path.read_text())
+    attacker_stats = []
+    for name in attackers:
+        path = spec.rt_dir / f"{name}.json"
+        if not path.exists():
+            raise RealtimeRunError(f"{name} wrote no stats (exit {codes[name]}); its log:\n{_tail(children.logs[name])}")
+        attacker_stats.append(json.loads(path.read_text()))
     world_result = json.loads((spec.rt_dir / "world.json").read_text())
     metrics = assemble(spec, {**world_result, "scenario": load_scenario(scenario, **options.params).name},
-                       node_stats, tap.stats(t_end), codes)  # type: ignore[union-attr]
+                       node_stats, tap.stats(t_end), codes, attacker_stats, children.killed)  # type: ignore[union-attr]
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     (out_dir / "run.json").write_text(json.dumps({
         "scenario": scenario, "method": method, "seed": seed, "mode": "realtime", "deterministic": False,
