@@ -9,6 +9,9 @@ in its own process, all on real buses between processes, perception input throug
 | buses.py | which physical bus each logical bus is (udp_multicast ports, vcan<k>) |
 | publishers.py / shm_payloads.py / shm_perceivers.py | perception through shared memory |
 | tap.py | the parent's bus tap: bus.log, bandwidth, bus load |
+| node_faults.py | a fault plan in a node process: its bus faults, attack trace, stale peers |
+| attacker_proc.py | one attacker of a fault plan (babbler, spoofer, replayer) as a process |
+| attack_match.py / fault_metrics.py | attack frames to receive verdicts; the fault keys of metrics.json |
 | metrics.py | the flat metrics from the processes' stats files |
 | spec.py | the run description and the start handshake |
 | command.py | `uncap sim --realtime` argument checks and summary |
