@@ -98,7 +98,8 @@ def assemble(spec: RtSpec, world: dict[str, Any], nodes: dict[int, dict[str, Any
         "world_scheduler": world["scheduler"], "world_publish_ms": world["publish_ms"],
         "world_perception": world["perception"], "commands_received": world["commands_received"],
         "collisions": world["collision_list"], "scores": world["scores"], "egos": world["egos"],
-        "bus": {k: tap[k] for k in ("frames_by_bus", "v2x_senders")},
+        "bus": {**{k: tap[k] for k in ("frames_by_bus", "v2x_senders")},
+                "udp_receive_buffer_drops": tap.get("udp_drops")},  # process -> port -> frames the kernel dropped
         "exit_codes": exit_codes, "killed": killed or [], "faults": fault_details,
         "perception_ticks_missed": missed,
         "image_bytes": "not accounted in real time" if spec.method == "images" else 0,
@@ -108,6 +109,7 @@ def assemble(spec: RtSpec, world: dict[str, Any], nodes: dict[int, dict[str, Any
                            "cycle_exec_ms": m["scheduler"]["cycle_exec_ms"],
                            "tx": {k: m["tx"][k] for k in ("sent", "deferred", "dropped")},
                            "rx_frames": m["rx"]["frames"], "rx_rejected": m["rx"]["rejected"],
+                           "rx_counter_gaps_lost_frames": m["rx"]["counter_gaps_lost_frames"],
                            "perceiver": m["stage_metrics"].get("perceiver")}
                   for a, m in sorted(node_m.items())},
     }

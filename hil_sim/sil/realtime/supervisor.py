@@ -38,6 +38,7 @@ from hil_sim.sil.realtime.metrics import assemble
 from hil_sim.sil.realtime.publishers import slot_bytes
 from hil_sim.sil.realtime.spec import RtSpec, write_json_atomic
 from hil_sim.sil.realtime.tap import BusTap
+from hil_sim.sil.realtime.udp_drops import socket_drops
 from hil_sim.world.world import World
 
 
@@ -198,6 +199,9 @@ def run_realtime(scenario: str, method: str, seed: int, out_dir: Path, options: 
         t_end = time.monotonic() - t_go
         if world.exitcode != 0:
             raise RealtimeRunError(f"the world exited with {world.exitcode}:\n{_tail(children.logs['world'])}")
+        drops = socket_drops({"parent": os.getpid(), **{n: p.pid for n, p in children.procs.items()
+                                                         if p.exitcode is None}}, inherited=os.getpid()) \
+            if interface == "udp_multicast" else None
         children.stop(nodes + attackers, stop_timeout_s)
     finally:
         children.stop(list(children.procs), stop_timeout_s)  # no-op for those already gone
@@ -224,7 +228,7 @@ def run_realtime(scenario: str, method: str, seed: int, out_dir: Path, options: 
         attacker_stats.append(json.loads(path.read_text()))
     world_result = json.loads((spec.rt_dir / "world.json").read_text())
     metrics = assemble(spec, {**world_result, "scenario": load_scenario(scenario, **options.params).name},
-                       node_stats, tap.stats(t_end), codes, attacker_stats, children.killed)  # type: ignore[union-attr]
+                       node_stats, {**tap.stats(t_end), "udp_drops": drops}, codes, attacker_stats, children.killed)  # type: ignore[union-attr]
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     (out_dir / "run.json").write_text(json.dumps({
         "scenario": scenario, "method": method, "seed": seed, "mode": "realtime", "deterministic": False,
