@@ -163,5 +163,8 @@ def test_a_babbler_and_a_spoofer_as_processes_of_their_own(tmp_path):
     assert m["attack_frames_accepted"] == 0 and m["attack_fraction_rejected"] == 1.0
     assert set(spoofer["by_receiver"]["2"]) == {"own_address"}
     assert babbler["pid"] != spoofer["pid"] and m["details"]["exit_codes"]["attacker-0"] == 0
+    drops = m["details"]["bus"]["udp_receive_buffer_drops"]  # each process's own sockets, not the tap's it inherited
+    assert set(drops["node-1"]) == {"43113", "43114"} and set(drops["node-2"]) == {"43113", "43115"}
+    assert set(drops["attacker-0"]) == {"43113"} and set(drops["parent"]) == {"43113", "43114", "43115"}
     frames = list(read_candump(tmp_path / "run" / "bus.log"))
     assert sum(f.arbitration_id == 0 for f in frames) >= 0.9 * babbler["sent"]  # the tap heard the flood
