@@ -38,6 +38,12 @@ class NodeConfig:
     validity_periods: int = 10
     health_period_cycles: int = 10
     counter_max_gap: int = 15
+    # frames the receive task verifies and decodes per cycle, after the acceptance filter (a CAN
+    # controller's FIFO behind its ID filter), vehicle bus first; the rest are dropped unread and
+    # counted (rx_rejected "rx_overflow"). 256: above the busiest cycle of a 64-CAV lock-step fleet
+    # (205 frames a node takes; 48 at 16 CAVs), and 256 handled frames (about 40 us each) are about
+    # the receive task's 10 ms budget.
+    rx_max_frames_per_cycle: int = 256
     nominal_bitrate: int = 500_000
     data_bitrate: int = 2_000_000
     v2x_channel_name: str = "vcan0"  # names written into the candump log
@@ -62,6 +68,9 @@ class NodeConfig:
             raise ConfigError(f"address {self.address} is not a node address (0-253)")
         if not 0 < self.cycle_hz <= 1000:
             raise ConfigError(f"cycle_hz {self.cycle_hz} must be in (0, 1000]")
+        if self.rx_max_frames_per_cycle < 4:
+            raise ConfigError(f"rx_max_frames_per_cycle {self.rx_max_frames_per_cycle} must be >= 4: "
+                              "the vehicle bus alone brings 2 frames a cycle")
         if self.tx.max_frames_per_cycle < 1 or self.tx.max_bytes_per_cycle < 64:
             raise ConfigError("tx budget must allow at least one 64-byte frame per cycle")
         return self

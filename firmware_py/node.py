@@ -7,8 +7,12 @@ transmit under the frame budget. Ego state arrives and commands leave on the veh
 
 Receive: in real time one python-can Notifier per bus queues frames, and the receive task drains
 the queue; in lock-step (`threaded_rx=False`) the receive task reads the buses itself, so a run is
-deterministic. Every frame goes through the codec; a rejected frame is counted by reason and
-updates nothing. Peer and ego streams are invalid after `validity_periods` missed periods.
+deterministic. Vehicle-bus frames (ego state, goal) are handled first. Every frame is logged and
+counted in the bus time, then goes through the acceptance filter (firmware_py/can/rx_filter.py: by
+ID alone, unknown IDs and frames for other nodes cost no CMAC and no decode); at most
+`rx_max_frames_per_cycle` of those it passes are verified and decoded per cycle, the rest are
+dropped as `rx_overflow`. A rejected frame is counted by reason and updates nothing. Peer and ego
+streams are invalid after `validity_periods` missed periods.
 """
 
 from __future__ import annotations
@@ -27,12 +31,12 @@ from firmware_py.bus_time import RollingBusTime
 from firmware_py.can.candump_log import CandumpWriter
 from firmware_py.can.codec import Codec
 from firmware_py.can.counters import CounterTracker, TxCounters
-from firmware_py.can.ids import BROADCAST
 from firmware_py.can.keys import KeyRing, require_keys
 from firmware_py.can.messages import (Bare, CooperationMessage, EgoGoal, EgoState, NodeHealth, ObjectReport,
                                       PlanIntent, SpareRequest, TextAnnounce, TextData, VehicleCommand, WorkerState)
 from firmware_py.can.rejection import RejectReason, Rejection
-from firmware_py.can.secoc import Authenticator, Verifier, trailer_layouts
+from firmware_py.can.rx_filter import AcceptanceFilter, Verdict
+from firmware_py.can.secoc import Authenticator, Verified, Verifier, trailer_layouts
 from firmware_py.can.tx_whitelist import TxWhitelist
 from firmware_py.clock import Clock
 from firmware_py.config import NodeConfig
@@ -79,6 +83,7 @@ class VehicleNode:
         self.verifier = Verifier(ring, clock, layouts=layouts) if ring is not None else None
         self.tx_whitelist = TxWhitelist(config.role, config.address)
         self._command_id = self.codec.dbc_message(VehicleCommand).frame_id
+        self.rx_filter = AcceptanceFilter(self.codec, config.address, own_vehicle_ids=(self._command_id,))
         self.perceiver = perceiver or NoObjectsPerceiver()
         self.cooperation = cooperation or NoCooperation()
         self.fuser = fuser or OwnObjectsOnlyFuser()
@@ -95,6 +100,8 @@ class VehicleNode:
                                        max(1, round(config.cycle_hz)), config.period_s)
         self.rx_counts: collections.Counter[str] = collections.Counter()
         self.rx_rejected: collections.Counter[str] = collections.Counter()
+        self.rx_overflow_cycles = 0  # cycles in which the receive budget dropped frames
+        self.rx_admitted_max = 0  # most frames past the acceptance filter in one cycle (budget or not)
         # optional: called with (bus name, frame, reject reason or None) for every frame received;
         # the SIL uses it to attribute attack frames (hil_sim/sil/fault_wiring.py)
         self.rx_observer: Any = None
@@ -146,28 +153,43 @@ class VehicleNode:
 
     # --- receive ------------------------------------------------------------------------------
     def _frames(self) -> list[tuple[str, can.Message]]:
-        out: list[tuple[str, can.Message]] = []
+        """Everything waiting, vehicle bus first: a flood on the cooperation bus never delays ego state."""
+        vehicle: list[tuple[str, can.Message]] = []
+        v2x: list[tuple[str, can.Message]] = []
         if self._notifiers:
             while True:
                 try:
-                    out.append(self._rx_queue.get_nowait())
+                    item = self._rx_queue.get_nowait()
                 except queue.Empty:
-                    return out
-        for name, bus in self.buses.items():
-            while (msg := bus.recv(timeout=0.0)) is not None:
-                out.append((name, msg))
-        return out
+                    break
+                (vehicle if item[0] == VEHICLE else v2x).append(item)
+        else:
+            for name, out in ((VEHICLE, vehicle), (V2X, v2x)):
+                bus = self.buses.get(name)
+                while bus is not None and (msg := bus.recv(timeout=0.0)) is not None:
+                    out.append((name, msg))
+        vehicle.extend(v2x)
+        return vehicle
 
     def _task_receive(self, t: float) -> None:
         if self._t0 is None:
             self._t0 = t
         self._cycle = round((t - self._t0) / self.config.period_s)
         self._requests = []
+        room = self.config.rx_max_frames_per_cycle
+        admitted = 0
         for bus_name, frame in self._frames():
             self._rejected_as = None
-            self._handle(bus_name, frame, t)
+            if self._admit(bus_name, frame):
+                admitted += 1
+                if admitted <= room:
+                    self._process(bus_name, frame, t)
+                else:
+                    self._reject(RejectReason.RX_OVERFLOW)
             if self.rx_observer is not None:
                 self.rx_observer(bus_name, frame, self._rejected_as)
+        self.rx_admitted_max = max(self.rx_admitted_max, admitted)
+        self.rx_overflow_cycles += admitted > room
         ego = self.ego_state.get(-1, self._cycle)
         self._inputs = None if ego is None else CycleInputs(
             t_s=t, cycle=self._cycle, ego=ego, goal=self.ego_goal.get(-1, self._cycle),
@@ -182,36 +204,40 @@ class VehicleNode:
         self._rejected_as = reason.value
 
     def _handle(self, bus_name: str, frame: can.Message, t: float) -> None:
+        """One frame, whole (no receive budget): what the fuzz target and the benchmarks drive."""
+        if self._admit(bus_name, frame):
+            self._process(bus_name, frame, t)
+
+    def _admit(self, bus_name: str, frame: can.Message) -> bool:
+        """Log, bus time, and the acceptance filter by ID: True for a frame to verify and decode."""
         self._log(bus_name, frame)
         if bus_name == V2X:
-            self.bus_time.add(frame, own=False)
+            self.bus_time.add(frame, own=False)  # a refused frame took bus time too
         self.rx_counts["frames"] += 1
-        # Checks that need no decoding come first, so a frame refused here touches no counter state.
-        if frame.is_extended_id != (bus_name == V2X):
-            return self._reject(RejectReason.WRONG_BUS)
-        if bus_name == V2X and (frame.arbitration_id & 0xFF) == self.address:
-            return self._reject(RejectReason.OWN_ADDRESS)
-        if bus_name == VEHICLE and frame.arbitration_id == self._command_id:
-            return self._reject(RejectReason.NOT_ALLOWED)  # the node's own output: refused before it is decoded
+        verdict = (self.rx_filter.v2x if bus_name == V2X else self.rx_filter.vehicle)(
+            frame.arbitration_id, frame.is_extended_id)
+        if verdict is Verdict.ACCEPT:
+            return True
+        if verdict is Verdict.NOT_FOR_US:
+            self.rx_counts["not_for_us"] += 1  # between two others: not verified, not decoded, no error
+            self._rejected_as = verdict.value  # what the SIL's attack attribution sees; not a rejection
+        else:
+            self._reject(verdict)
+        return False
+
+    def _process(self, bus_name: str, frame: can.Message, t: float) -> None:
         checked = None
         if bus_name == V2X and self.verifier is not None:
-            if self.keys is not None and self.keys.pairs and ((frame.arbitration_id >> 8) & 0xFF) not in (
-                    self.address, BROADCAST):
-                self.rx_counts["not_for_us"] += 1  # a pair-keyed frame between two others: cannot be verified
-                return None
             checked = self.verifier.check(frame, t)
             if isinstance(checked, Rejection):
                 return self._reject(checked.reason)
         result = self.codec.decode_frame(frame)
         if isinstance(result, Rejection):
             return self._reject(result.reason)
-        if checked is not None:
+        if isinstance(checked, Verified) and self.verifier is not None:
             self.verifier.commit(checked)  # only a frame every check accepted moves the freshness table
         self.rx_counts[result.DBC_NAME] += 1
         cycle = self._cycle
-        if isinstance(result, CooperationMessage) and result.destination not in (self.address, BROADCAST):
-            self.rx_counts["not_for_us"] += 1
-            return None
         if isinstance(result, Bare):
             self.peers.update(result.source, result, cycle, t)
         elif isinstance(result, SpareRequest):
@@ -338,6 +364,10 @@ class VehicleNode:
             "secoc": ({**self.verifier.stats(), "protected": dict(self.authenticator.protected)}
                       if self.verifier is not None and self.authenticator is not None else None),
             "rx": {"frames": self.rx_counts["frames"], "rejected": sum(self.rx_rejected.values()),
+                   "budget_per_cycle": self.config.rx_max_frames_per_cycle,
+                   "admitted_max_per_cycle": self.rx_admitted_max,
+                   "overflow": self.rx_rejected[RejectReason.RX_OVERFLOW.value],
+                   "overflow_cycles": self.rx_overflow_cycles,
                    "rejected_by_reason": dict(sorted(self.rx_rejected.items())),
                    "by_message": {k: v for k, v in sorted(self.rx_counts.items()) if k != "frames"},
                    "counter_gaps_lost_frames": self.codec.counters.lost_frames if self.codec.counters else 0},

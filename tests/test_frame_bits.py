@@ -27,6 +27,7 @@ from firmware_py.can.frame_bits import (
     FD_LENGTHS,
     FrameBits,
     crc_bits,
+    fd_phase_bits,
     frame_bits,
     frame_time_s,
     no_stuffing_bits,
@@ -130,6 +131,27 @@ def frames(draw: st.DrawFn) -> tuple[int, bytes, bool, bool, bool]:
     byte = st.sampled_from(_STUFFY) if draw(st.booleans()) else st.integers(0, 255)
     data = bytes(draw(st.lists(byte, min_size=n, max_size=n)))
     return can_id, data, ext, fd, brs
+
+
+# --------------------------------------------------------------- the length-only path
+
+
+@settings(max_examples=600, deadline=None)
+@given(frames())
+def test_fd_phase_bits_is_the_reference_split(frame: tuple[int, bytes, bool, bool, bool]) -> None:
+    can_id, data, ext, _, brs = frame
+    n = len(data)
+    if n not in FD_LENGTHS:
+        return
+    ref = ref_frame(can_id, data, ext, True, brs)
+    assert fd_phase_bits(can_id, data, is_extended=ext, brs=brs) == (ref["nominal"], ref["fast"])
+
+
+def test_fd_phase_bits_refuses_what_frame_bits_refuses() -> None:
+    with pytest.raises(ValueError, match="illegal CAN FD payload length"):
+        fd_phase_bits(1, bytes(9), is_extended=True)
+    with pytest.raises(ValueError, match="29 bits"):
+        fd_phase_bits(0x20000000, b"", is_extended=True)
 
 
 # --------------------------------------------------------------- kernel figures

@@ -68,6 +68,7 @@ class Codec:
         self.v2x_db = load_dbc(v2x_dbc)
         self.vehicle_db = load_dbc(vehicle_dbc)
         self.counters = counters
+        self.decodes = 0  # frames given to decode (accepted or not)
         self._by_class: dict[type, DbcMessage] = {}
         self._v2x: dict[int, tuple[DbcMessage, type[CooperationMessage]]] = {}
         self._vehicle: dict[int, tuple[DbcMessage, type[VehicleMessage]]] = {}
@@ -114,6 +115,14 @@ class Codec:
                            is_fd=True, bitrate_switch=True)
 
     # --- decode -------------------------------------------------------------------------------
+    def v2x_message_keys(self) -> frozenset[int]:
+        """The message keys (ID & MESSAGE_KEY_MASK) of the cooperation messages this codec decodes."""
+        return frozenset(self._v2x)
+
+    def vehicle_frame_ids(self) -> frozenset[int]:
+        """The 11-bit IDs of the vehicle-bus messages this codec decodes."""
+        return frozenset(self._vehicle)
+
     def lookup(self, arbitration_id: int, is_extended: bool) -> DbcMessage | None:
         """The declared message a frame ID belongs to, or None."""
         entry = (self._v2x.get(arbitration_id & MESSAGE_KEY_MASK) if is_extended
@@ -125,6 +134,7 @@ class Codec:
                            is_fd=frame.is_fd)
 
     def decode(self, arbitration_id: int, data: bytes, *, is_extended: bool, is_fd: bool = True) -> Message | Rejection:
+        self.decodes += 1
         entry: tuple[DbcMessage, type] | None = (
             self._v2x.get(arbitration_id & MESSAGE_KEY_MASK) if is_extended else self._vehicle.get(arbitration_id))
         if len(data) not in FD_LENGTHS:

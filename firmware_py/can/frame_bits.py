@@ -262,6 +262,43 @@ def _fd_bits(can_id: int, n: int, payload: int, ext: bool, brs: bool) -> FrameBi
     return FrameBits(slow, fast, dyn, fixed, total, crc, width)
 
 
+# Stuff bits only, per (stuffer state, byte): what a length needs. In CAN FD the CRC is not
+# dynamically stuffed, so a frame's length depends on its stuff-bit count alone, not on the CRC.
+_STUFF_COUNT: tuple[tuple[int, int], ...] = tuple((c, s) for row in _STUFF_TABLE for (_, _, c, s) in row)
+
+
+def fd_phase_bits(arbitration_id: int, data: bytes | bytearray | memoryview, *, is_extended: bool,
+                  brs: bool = True) -> tuple[int, int]:
+    """(nominal-rate bits, data-rate bits) of a CAN FD data frame: `frame_bits`'s split, exact,
+    without building the stuffed bit string or its CRC (about 3x cheaper: a receiver counts every
+    frame it sees, a babbler's too)."""
+    n = len(data)
+    slow, fast, state = _fd_head(arbitration_id, n, bool(is_extended), bool(brs))
+    table = _STUFF_COUNT
+    for byte in data:
+        c, state = table[state * 256 + byte]
+        fast += c
+    return (slow, fast) if brs else (slow + fast, 0)
+
+
+@functools.lru_cache(maxsize=4096)
+def _fd_head(can_id: int, n: int, ext: bool, brs: bool) -> tuple[int, int, int]:
+    """Everything of an FD frame's length but the data bytes' stuff bits: (nominal bits, data-rate bits
+    before those, stuffer state after the DLC). One value per ID and length: a bus has few of them."""
+    _check(can_id, n, ext, True)
+    tail = 0b0100 | int(brs)
+    if ext:
+        arb = ((((can_id >> 18) << 2 | 0b11) << 18 | (can_id & 0x3FFFF)) << 4) | tail
+        arb_len = 11 + 2 + 18 + 4
+    else:
+        arb, arb_len = (can_id << 5) | tail, 11 + 5
+    _, _, dyn_arb, state = _stuff(arb, arb_len, _AFTER_SOF, 0, 1)
+    _, _, dyn_ctrl, state = _stuff(_FD_DLC[n], 5, state, 0, 0)  # ESI (0) and the DLC
+    width = 17 if n <= 16 else 21
+    fast = 5 + 8 * n + dyn_ctrl + 4 + width + 1 + (4 + width) // 4  # ESI .. last CRC bit, data stuffing apart
+    return 1 + arb_len + dyn_arb + _TRAILER_BITS, fast, state
+
+
 def _cc_bits(can_id: int, n: int, payload: int, ext: bool) -> FrameBits:
     dlc = n
     if ext:  # SRR=1, IDE=1, RTR=0, r1=0, r0=0

@@ -20,6 +20,7 @@ class RejectReason(enum.Enum):
     NOT_ALLOWED = "not_allowed"  # sender's role may not send this frame
     WRONG_BUS = "wrong_bus"  # a cooperation frame on the vehicle bus, or the reverse
     OWN_ADDRESS = "own_address"  # a frame claiming this node's own address as its source
+    RX_OVERFLOW = "rx_overflow"  # past the node's per-cycle receive budget: drained and dropped unread
 
 
 @dataclass(frozen=True, slots=True)

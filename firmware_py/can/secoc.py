@@ -245,6 +245,7 @@ class Verifier:
         self._macs = _Macs(keys)
         self._last: dict[StreamKey, int] = {}
         self._invalid: collections.Counter[str] = collections.Counter()  # MAC failures per key id
+        self.checks = 0  # frames checked (each costs at least a table lookup; most a CMAC)
         self.accepted = 0
         self.resyncs = 0
         self.rejected: collections.Counter[str] = collections.Counter()
@@ -258,6 +259,7 @@ class Verifier:
         return None
 
     def check(self, frame: can.Message, t_s: float | None = None) -> Rejection | Verified:
+        self.checks += 1
         aid = frame.arbitration_id
         layout = self.layouts.get(aid & MESSAGE_KEY_MASK) if frame.is_extended_id else None
         data = frame.data
@@ -318,7 +320,7 @@ class Verifier:
         return dict(self._last)
 
     def stats(self) -> dict[str, Any]:
-        return {"accepted": self.accepted, "resyncs": self.resyncs, "streams": len(self._last),
+        return {"checks": self.checks, "accepted": self.accepted, "resyncs": self.resyncs, "streams": len(self._last),
                 "rejected_by_reason": dict(sorted(self.rejected.items())),
                 "invalid_macs_by_key": dict(self._invalid),
                 "keys_refused": sorted(k for k, n in self._invalid.items()

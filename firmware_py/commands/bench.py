@@ -22,6 +22,7 @@ log = logging.getLogger(__name__)
 
 RUNTIME_BENCHES = {
     "codec": "firmware_py.bench.codec:run",
+    "receive": "firmware_py.bench.receive:run",
     "scheduler": "firmware_py.bench.scheduler:run",
     "protocol": "firmware_py.bench.protocol:run",
     "perception": "firmware_py.perception.bench:run",
