@@ -188,3 +188,33 @@ def test_traffic_arriving_at_the_merge_point_with_the_ego_blocks_the_merge() -> 
     scene = east(Zone.MERGE, 14.0, [(-30.0, 6.0, -0.09, 28.0)], zone_distance=15.0, goal_l=0.0)  # aimed at the merge point 35 m ahead
     verdict = evaluate(scene)
     assert Action.MERGE not in verdict.admissible and "merge point" in verdict.reasons[Action.MERGE]
+
+
+def _walker(s: float, l: float, heading: float, speed: float, ego_speed: float) -> PlanningScene:
+    ped = perceived(20, s, l, heading, speed, 0.1, EGO, cls="pedestrian")
+    goal = EgoGoal(goal_xy_m=(100.0, 0.0), zone=Zone.URBAN, zone_distance_m=0.0)
+    return PlanningScene(EgoState(speed_mps=ego_speed), goal, (ped,), EGO)
+
+
+def test_a_standing_ego_waits_while_a_pedestrian_crosses_in_front() -> None:
+    # 6 m ahead, 1 m right of the ego's centre line, walking left across its lane at 1.4 m/s
+    crossing = evaluate(_walker(6.0, -1.0, math.pi / 2, 1.4, 0.0))
+    assert Action.KEEP not in crossing.admissible and crossing.label is Action.SLOW_DOWN
+    assert "crosses the ego's lane" in crossing.reasons[Action.KEEP]
+    across = evaluate(_walker(6.0, 2.5, math.pi / 2, 1.4, 0.0))  # out of the lane, walking away
+    assert across.label is Action.KEEP
+    waiting = evaluate(_walker(6.0, -4.0, math.pi / 2, 0.0, 0.0))  # on the kerb, standing
+    assert waiting.label is Action.KEEP
+
+
+def test_a_pedestrian_stepping_out_close_ahead_is_braked_for_as_hard_as_it_takes() -> None:
+    # at 10.4 m/s a pedestrian 3.7 m right of the lane centre, 15 m ahead, stepping in at 1.4 m/s:
+    # a normal 4 m/s^2 stop does not stand short of her, so slowing down is out and the stop brakes harder
+    scene = _walker(15.0, -3.7, math.pi / 2, 1.4, 10.4)
+    verdict = evaluate(scene)
+    assert verdict.longitudinal is Longitudinal.STOP and verdict.label is Action.STOP
+    assert 4.0 < verdict.brake_decel_mps2 <= 8.0
+    decision = RulesPlanner().decide_scene(scene)
+    assert decision.target_accel_mps2 == pytest.approx(-verdict.brake_decel_mps2)
+    far = evaluate(_walker(45.0, -3.7, math.pi / 2, 1.4, 10.4))  # the same 45 m ahead: nothing yet to brake hard for
+    assert far.longitudinal is not Longitudinal.STOP and far.brake_decel_mps2 == 0.0

@@ -119,3 +119,36 @@ def test_round_trip_through_the_codec(codec) -> None:
     assert back.object_id == 42 and back.x_m == pytest.approx(o.x_m, abs=0.01)
     assert back.u_p == pytest.approx(0.19, abs=1 / 255) and back.t_observed_s == pytest.approx(NOW, abs=0.02)
     assert back.top_class == 0
+
+
+def test_held_objects_ride_out_a_lost_answer_moved_to_the_present() -> None:
+    c = ReportCollector(own_address=1, max_request_age_cycles=3, hold_s=0.5)
+    c.note_request(build_request(1, HELPER, (0.0, 0.0), (50.0, 0.0), 0), cycle=3)
+    assert c.offer(report(), cycle=3, now_s=NOW) == 1
+    first = c.take(NOW)[HELPER][0]
+    lost = c.take(NOW + 0.3)  # nothing arrived this cycle: the object is still there, 0.3 s on
+    (moved,) = lost[HELPER]
+    speed, yaw = first.speed_mps, first.yaw_rad
+    assert moved.x_m == pytest.approx(first.x_m + speed * math.cos(yaw) * 0.3, abs=1e-6)
+    assert moved.y_m == pytest.approx(first.y_m + speed * math.sin(yaw) * 0.3, abs=1e-6)
+    assert moved.t_observed_s == first.t_observed_s  # its age stays visible
+    assert c.take(NOW + 0.51) == {}  # older than hold_s: gone for good
+    assert c.take(NOW + 0.3) == {}
+
+
+def test_a_newer_report_replaces_the_held_one() -> None:
+    c = ReportCollector(own_address=1, max_request_age_cycles=3, hold_s=0.5)
+    c.note_request(build_request(1, HELPER, (0.0, 0.0), (50.0, 0.0), 0), cycle=3)
+    c.offer(report(), cycle=3, now_s=NOW)
+    c.take(NOW)
+    newer = ObjectReport(source=HELPER, destination=1, objects=(to_reported(obj(1, 12.0, t=NOW + 0.1), NOW + 0.1),))
+    c.offer(newer, cycle=4, now_s=NOW + 0.1)
+    (got,) = c.take(NOW + 0.1)[HELPER]
+    assert got.x_m == pytest.approx(12.0, abs=0.05) and got.t_observed_s == pytest.approx(NOW + 0.1)
+
+
+def test_holding_needs_the_time() -> None:
+    with pytest.raises(ValueError, match="now_s"):
+        ReportCollector(own_address=1, hold_s=0.5).take()
+    with pytest.raises(ValueError, match="hold_s"):
+        ReportCollector(own_address=1, hold_s=-1.0)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from firmware_py.can.messages import Action, LaneChange, VehicleCommand, Zone
+from firmware_py.planning.braking import BrakingModel
 from hil_sim.world.cav import CavSpec, ControlLimits, bicycle
 from hil_sim.world.layouts import build_layout
 from hil_sim.world.types import Command
@@ -85,6 +86,28 @@ def test_stop_brakes_to_a_standstill_and_stays():
     x = states[-1].x_m
     drive(w, Command(20.0, 0.0, action=Action.STOP), 3.0)
     assert w.ego_state(1).x_m == pytest.approx(x)
+
+
+def test_a_stop_at_a_given_deceleration_holds_it_to_a_standstill():
+    w = one_cav(HIGHWAY, "right", 50.0, 10.0)
+    x0 = w.ego_state(1).x_m
+    states = drive(w, Command(0.0, 6.0, action=Action.STOP), 4.0)
+    assert states[-1].speed_mps == 0.0
+    # at least 10^2 / (2 * 6) = 8.3 m, and no more than the braking model the rules plan their
+    # stops with (firmware_py/planning/braking.py: a period's latency and the 0.6 s build-up at
+    # 10 m/s^3) predicts; a P law on the last metres (a_des = -v below 6 m/s) went past it
+    assert 10.0 * 10.0 / 12.0 < states[-1].x_m - x0 <= BrakingModel().stopping_distance_m(10.0, 6.0)
+    hardest = [s.accel_mps2 for s in states if s.speed_mps > 0.6]
+    assert min(hardest) == pytest.approx(-6.0, abs=1e-6) and hardest[-1] == pytest.approx(-6.0, abs=1e-6)
+
+
+def test_a_held_cav_ignores_its_node_until_its_hold_ends():
+    spec = CavSpec(1, "helper", "right", 50.0, 1.0, zone=Zone.NONE, hold_until_s=1.0)
+    w = World(HIGHWAY, [spec], [], [], [], time_limit_s=200.0)
+    states = drive(w, Command(20.0, 3.0, action=Action.KEEP), 1.0)
+    assert max(s.speed_mps for s in states) == pytest.approx(1.0, abs=1e-6)  # the command did nothing
+    states = drive(w, Command(20.0, 3.0, action=Action.KEEP), 1.0)
+    assert states[-1].speed_mps > 2.0  # from 1.0 s on it is obeyed
 
 
 def test_no_merge_holds_at_the_merge_hold_line_then_merge_goes():

@@ -9,9 +9,10 @@ Action set by zone (EgoGoal.zone), each ordered from the least to the most restr
 Targets handed to low-level control (`ActionTargets`, v = current ego speed):
 
     action     target speed              target accel          lane change
-    KEEP       v                         0                     none
+    KEEP       v (resume_speed_mps below  0 (+go_accel_mps2     none
+               it: move off again)       below it)
     SLOW_DOWN  v * slow_factor           -slow_decel_mps2      none
-    STOP       0                         -stop_decel_mps2      none
+    STOP       0                         -stop_decel_mps2      none   (the rules may brake harder)
     MERGE      v                         0                     toward the target lane
     NO_MERGE   v                         0                     none
     GO         max(v, go_speed_mps)      +go_accel_mps2        none
@@ -54,7 +55,7 @@ class ActionTargets:
     go_speed_mps: float = 8.0
     go_accel_mps2: float = 1.0
     merge_speed_mps: float = 12.0  # merge from a standstill at the hold line: the low-level control has no speed of its own
-    resume_speed_mps: float = 8.0  # keep when standing (after a stop or a yield): move off again
+    resume_speed_mps: float = 8.0  # keep below this (after a stop or a yield): speed up to it again
 
     def targets(self, action: Action, speed_mps: float, merge_side: LaneChange) -> tuple[float, float, LaneChange]:
         v = max(speed_mps, 0.0)
@@ -73,7 +74,8 @@ class ActionTargets:
             return v, 0.0, LaneChange.LEFT
         if action is Action.LANE_CHANGE_RIGHT:
             return v, 0.0, LaneChange.RIGHT
-        if action is Action.KEEP and v < 1.0:
+        if action is Action.KEEP and v < self.resume_speed_mps:
+            # moving off again after a stop or a yield: keeping a crawl of 1 m/s would be no keep at all
             return self.resume_speed_mps, self.go_accel_mps2, LaneChange.NONE
         return v, 0.0, LaneChange.NONE  # KEEP, NO_MERGE, NONE
 

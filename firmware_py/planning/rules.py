@@ -12,6 +12,16 @@ Rules (paper appendix A, made geometric; thresholds in `RulesConfig`):
   behind the ego whose constant-velocity closest approach comes within `collision_radius_m`.
   TTC < `ttc_stop_s` (or a very close one ahead while moving) demands a stop; TTC < `ttc_slow_s`
   (or a close one, or a headway under `min_headway_s`) forbids keeping speed or going.
+* Crossing walkers, any zone: a pedestrian or cyclist in, or within `crossing_horizon_s` of
+  entering, the ego's lane ahead (corridor of half a lane) while the ego's body would be at that
+  point (within `crossing_margin_s`; a standing ego counts as pulling away at `crossing_pullaway_mps`)
+  forbids keeping speed or going (`crossing_path.py`): a stopped ego stays stopped until she is across.
+  Stopping room: how far the ego's front may still go before the conflict (the gap ahead, or
+  where the closest approach puts it, less `stop_margin_m`). A slow demand whose stop within that
+  room needs more than `escalate_decel_mps2` (braking model in `braking.py`: latency, jerk-limited
+  build-up) is a stop demand: slowing down comfortably would not stop it in time. A stop demand
+  brakes as hard as the room needs (at least the stop target's deceleration, at most the vehicle's
+  `braking.max_decel_mps2`; the maximum when no braking stops it in time).
 
 Admissible actions per zone (the rest are out, with a reason):
 
@@ -48,6 +58,8 @@ from typing import Any
 from firmware_py.can.messages import CLASSES, Action, DecisionSource, LaneChange, Zone
 from firmware_py.perception.objects import PerceivedObject
 from firmware_py.planning.actions import ActionTargets, action_set
+from firmware_py.planning.braking import BrakingModel
+from firmware_py.planning.crossing_path import path_crossing
 from firmware_py.planning.geometry import (
     closest_approach,
     lane_offset,
@@ -93,6 +105,12 @@ class RulesConfig:
     merge_abort_max_decel_mps2: float = 8.0  # giving up a merge past the hold line brakes up to this to stop short of the lane
     merge_commit_accel_mps2: float = 3.0  # a committed merge speeds up at this (the vehicle's limit)
     merge_commit_max_speed_mps: float = 30.0
+    stop_margin_m: float = 1.0  # a stop ends at least this far short of the conflict
+    escalate_decel_mps2: float = 4.0  # a slow demand whose stop needs more than a normal stop (ActionTargets) is a stop demand
+    braking: BrakingModel = BrakingModel()
+    crossing_horizon_s: float = 4.0  # a walker entering the ego's lane later than this is not yet a conflict
+    crossing_margin_s: float = 1.0  # the ego passes a walker's crossing point at least this long before or after her
+    crossing_pullaway_mps: float = 2.0  # a standing ego's arrival time at a crossing is taken at this speed
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,6 +125,7 @@ class RuleVerdict:
     committed: bool = False  # a merge past the point of no return (see the module docstring)
     merge_target: tuple[float, float] | None = None  # committed merge: (speed, accel) to match the traffic behind
     abort_decel_mps2: float = 0.0  # past the hold line: the braking that stops the ego short of the target lane
+    brake_decel_mps2: float = 0.0  # under a stop demand: the braking that stops the ego short of the conflict
 
     @property
     def label(self) -> Action:
@@ -279,13 +298,70 @@ def object_demand(scene: PlanningScene, obj: PerceivedObject, config: RulesConfi
     return Longitudinal.FREE, ""
 
 
-def longitudinal_demand(scene: PlanningScene, config: RulesConfig) -> tuple[Longitudinal, str]:
-    worst, why = Longitudinal.FREE, ""
+def stop_room_m(scene: PlanningScene, obj: PerceivedObject, config: RulesConfig) -> tuple[float, float] | None:
+    """(room, closing speed): how far the ego's front may still close in on `obj` before the
+    conflict, less the stop margin, and at what speed it closes (None when there is no conflict
+    ahead to brake for). For a road user ahead in the lane, the bumper gap at the closing speed (a
+    lead that drives on at its speed needs only that speed difference braked away); for one whose
+    closest approach comes within the collision radius, where the ego's centre is then, less half
+    of both bodies, at the ego's speed."""
+    ego = scene.ego
+    v = max(ego.speed_mps, 0.0)
+    f = to_ego_frame(ego, obj)
+    if f.s_m > 0 and lane_offset(f.l_m, config.lane_width_m) == 0:
+        gap = f.s_m - (obj.length_m + config.ego_length_m) / 2
+        return gap - config.stop_margin_m, max(v - max(f.vs_mps, 0.0), 0.0)
+    if f.s_m > -config.ego_length_m / 2:
+        t, d = closest_approach(ego, obj)
+        if d < config.collision_radius_m:
+            half_bodies = (config.ego_length_m + max(obj.length_m, obj.width_m)) / 2
+            return v * t - half_bodies - config.stop_margin_m, v
+    return None
+
+
+def walker_crossing(scene: PlanningScene, obj: PerceivedObject,
+                    config: RulesConfig) -> tuple[str, tuple[float, float]] | None:
+    """A pedestrian or cyclist about to be in the ego's lane where the ego would be (why, and the
+    stopping room short of her crossing point, at the ego's speed), or None."""
+    if obj.top_class not in _VULNERABLE:
+        return None
+    c = path_crossing(scene.ego, obj, config.lane_width_m / 2, config.ego_length_m, config.crossing_pullaway_mps,
+                      config.crossing_horizon_s)
+    if c is None or not c.conflicts(config.crossing_margin_s):
+        return None
+    front_gap = c.t_front_s * max(scene.ego.speed_mps, config.crossing_pullaway_mps)
+    return (f"object {obj.object_id} crosses the ego's lane {front_gap:.1f} m ahead of its front "
+            f"(in the lane {c.t_in_s:.1f}-{c.t_out_s:.1f} s, the ego there {c.t_front_s:.1f}-{c.t_clear_s:.1f} s)",
+            (front_gap - config.stop_margin_m, max(scene.ego.speed_mps, 0.0)))
+
+
+def longitudinal_demand(scene: PlanningScene, config: RulesConfig) -> tuple[Longitudinal, str, float]:
+    """The strictest demand of any road user, why, and the braking a stop demand needs."""
+    worst, why, brake = Longitudinal.FREE, "", 0.0
     for obj in scene.objects:
         demand, reason = object_demand(scene, obj, config)
+        rooms = [stop_room_m(scene, obj, config)] if demand is not Longitudinal.FREE else []
+        walker = walker_crossing(scene, obj, config)
+        if walker is not None:
+            rooms.append(walker[1])
+            if demand is Longitudinal.FREE:
+                demand, reason = Longitudinal.SLOW, walker[0]
+        if demand is Longitudinal.FREE:
+            continue
+        need: float | None = 0.0
+        for room in rooms:
+            if room is not None:
+                n = config.braking.decel_to_stop_within(room[1], room[0])
+                need = None if need is None or n is None else max(need, n)
+        if demand is Longitudinal.SLOW and (need is None or need > config.escalate_decel_mps2):
+            demand = Longitudinal.STOP
+            reason += "; braking it away in time needs " + (
+                "more than the vehicle can brake" if need is None else f"{need:.1f} m/s^2")
+        if demand is Longitudinal.STOP:
+            brake = max(brake, config.braking.max_decel_mps2 if need is None else need)
         if demand > worst:
             worst, why = demand, reason
-    return worst, why
+    return worst, why, brake
 
 
 def crossing_conflict(scene: PlanningScene, config: RulesConfig) -> str | None:
@@ -303,7 +379,7 @@ def evaluate(scene: PlanningScene, config: RulesConfig | None = None) -> RuleVer
     config = config or DEFAULT_RULES
     zone = scene.zone
     actions = action_set(zone)
-    demand, demand_why = longitudinal_demand(scene, config)
+    demand, demand_why, brake = longitudinal_demand(scene, config)
     out: dict[Action, str] = {}
     side = LaneChange.NONE
     committed, merge_target, abort_decel = False, None, 0.0
@@ -343,7 +419,7 @@ def evaluate(scene: PlanningScene, config: RulesConfig | None = None) -> RuleVer
     return RuleVerdict(zone=zone, action_set=actions, admissible=admissible,
                        escape=None if admissible else Action.STOP, reasons=out, longitudinal=demand,
                        merge_side=side, committed=committed, merge_target=merge_target,
-                       abort_decel_mps2=abort_decel)
+                       abort_decel_mps2=abort_decel, brake_decel_mps2=brake)
 
 
 @dataclass(frozen=True, slots=True)
@@ -372,6 +448,9 @@ def to_decision(action: Action, scene: PlanningScene, verdict: RuleVerdict, targ
     """Map an action to targets; a slow demand caps the speed of merge / no merge."""
     d = targets.decision(action, scene.ego.speed_mps, verdict.merge_side, probability=probability,
                          uncertainty=uncertainty, source=source, override=override, helpers_used=helpers_used)
+    if action in (Action.STOP, Action.YIELD) and d.target_accel_mps2 < 0.0 and verdict.brake_decel_mps2 > -d.target_accel_mps2:
+        # a stop demand: brake as hard as it takes to stand short of the conflict
+        return dataclasses.replace(d, target_accel_mps2=-verdict.brake_decel_mps2)
     if action is Action.NO_MERGE and scene.goal is not None and scene.goal.zone_distance_m <= 0.0:
         # at or past the hold line the low-level control no longer waits there by itself:
         # not merging now means stopping on the ramp, as hard as needed (up to the abort limit)

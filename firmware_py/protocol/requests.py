@@ -3,7 +3,9 @@
 Asking side: `build_request` names a corridor around the ego's path (ego position to ego goal,
 optionally extended behind and beyond). Answering side: `objects_for_request` picks what lies in
 that corridor, `plan_answers` packs the answers of one cycle into OBJECT_REPORT frames. Receiving
-side: `ReportCollector` keeps only answers we asked for, and fresh enough.
+side: `ReportCollector` keeps only answers we asked for, and fresh enough, and (with `hold_s`)
+holds each helper's objects for a short while, predicted to the present, so one lost answer
+does not make a road user vanish from the ego's scene for a cycle.
 
 "Most useful first" means: lower u_p first (the requester fuses by minimum uncertainty, so a
 confident view can only help it), then nearer the requester's path, then lower id for a stable
@@ -12,6 +14,7 @@ order.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -124,14 +127,25 @@ class CollectorStats:
 
 
 class ReportCollector:
-    """Receiver side: collects the objects of answers to our own requests."""
+    """Receiver side: collects the objects of answers to our own requests.
 
-    def __init__(self, own_address: int, max_request_age_cycles: int = 1) -> None:
+    `hold_s` > 0: `take(now_s)` returns, per helper, the latest version of every object it
+    reported whose observation is at most `hold_s` old, moved to `now_s` at its reported speed and
+    heading (constant velocity; `t_observed_s` keeps the observation time, so the age stays
+    visible). Answers travel on a lossy bus: without holding, a single lost OBJECT_REPORT drops
+    the hidden pedestrian from the scene for that cycle and the rules' demand flickers between
+    stop and keep. With `hold_s` = 0, only what arrived since the last take (as reported)."""
+
+    def __init__(self, own_address: int, max_request_age_cycles: int = 1, hold_s: float = 0.0) -> None:
+        if hold_s < 0.0:
+            raise ValueError(f"hold_s must be >= 0, got {hold_s}")
         self.own_address = own_address
         self.max_request_age_cycles = max_request_age_cycles
+        self.hold_s = hold_s
         self.stats = CollectorStats()
         self._asked: dict[int, tuple[int, SpareRequest]] = {}  # peer -> (cycle asked, request)
         self._received: dict[int, dict[int, PerceivedObject]] = {}
+        self._held: dict[int, dict[int, PerceivedObject]] = {}  # helper -> object id -> latest report
 
     def note_request(self, request: SpareRequest, cycle: int) -> None:
         self._asked[request.destination] = (cycle, request)
@@ -159,8 +173,30 @@ class ReportCollector:
         self.stats.accepted_objects += kept
         return kept
 
-    def take(self) -> dict[int, list[PerceivedObject]]:
-        """The objects collected since the last take, per helper address, ordered by id."""
-        out = {src: [objs[k] for k in sorted(objs)] for src, objs in sorted(self._received.items())}
-        self._received = {}
+    def take(self, now_s: float | None = None) -> dict[int, list[PerceivedObject]]:
+        """The objects per helper address, ordered by id: those collected since the last take, or
+        with `hold_s` > 0 (then `now_s` is needed) the held ones, predicted to `now_s`."""
+        received, self._received = self._received, {}
+        if self.hold_s <= 0.0:
+            return {src: [objs[k] for k in sorted(objs)] for src, objs in sorted(received.items())}
+        if now_s is None:
+            raise ValueError("ReportCollector.take: now_s is needed when hold_s > 0")
+        for src, objs in received.items():
+            self._held.setdefault(src, {}).update(objs)
+        out: dict[int, list[PerceivedObject]] = {}
+        for src in sorted(self._held):
+            objs = {k: o for k, o in self._held[src].items() if now_s - o.t_observed_s <= self.hold_s}
+            self._held[src] = objs
+            if objs:
+                out[src] = [predicted(objs[k], now_s) for k in sorted(objs)]
+        self._held = {src: objs for src, objs in self._held.items() if objs}
         return out
+
+
+def predicted(obj: PerceivedObject, now_s: float) -> PerceivedObject:
+    """The object moved to `now_s` at constant velocity (its observation time unchanged)."""
+    dt = max(now_s - obj.t_observed_s, 0.0)
+    if dt == 0.0 or obj.speed_mps == 0.0:
+        return obj
+    return dataclasses.replace(obj, x_m=obj.x_m + obj.speed_mps * math.cos(obj.yaw_rad) * dt,
+                               y_m=obj.y_m + obj.speed_mps * math.sin(obj.yaw_rad) * dt)

@@ -32,6 +32,10 @@ class CooperationConfig:
     request_period_cycles: int = 1
     answer_frame_budget: int = 8  # OBJECT_REPORT frames per cycle for all requesters together
     max_request_age_cycles: int = 3
+    # helpers' objects stay in the scene this long after they were observed, predicted to the
+    # present (ReportCollector): 5 periods ride out a lost answer or a short burst, well inside
+    # the 10 periods after which peer data must be gone
+    report_hold_s: float = 0.5
     select_all: bool = False  # ask every valid peer (the no_spare baseline), not Algorithm 1's choice
 
 
@@ -41,7 +45,7 @@ class UncapCooperation:
     config: CooperationConfig = field(default_factory=CooperationConfig)
 
     def __post_init__(self) -> None:
-        self.collector = ReportCollector(self.address, self.config.max_request_age_cycles)
+        self.collector = ReportCollector(self.address, self.config.max_request_age_cycles, self.config.report_hold_s)
         self._seq = 0
         self.selected: list[int] = []
         self.selections = 0
@@ -85,7 +89,7 @@ class UncapCooperation:
             self.collector.offer(message, cycle, t_s)
 
     def collected(self, inputs: CycleInputs) -> Mapping[int, Sequence[PerceivedObject]]:
-        return self.collector.take()
+        return self.collector.take(inputs.t_s)
 
     def metrics(self) -> dict[str, Any]:
         return {"selected_now": self.selected, "cycles_with_selection": self.selections,

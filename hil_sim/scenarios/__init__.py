@@ -19,7 +19,8 @@ Sections and keys (units in the names; s = arc length along the route, from its 
     cavs:     id, route, start_s | meet | behind, speed_mps, end_s (where the scored route ends; default: route end),
               zone (none|merge|intersection|urban: the kind of the route's decision zone; none
               hides it), name, initial_action (the command in force before the node's first:
-              this action at the spawn speed; default keep), length_m, width_m, height_m;
+              this action at the spawn speed; default keep), hold_until_s (the vehicle ignores its
+              node's commands before this time and keeps its initial action), length_m, width_m, height_m;
               meet {cav, offset_s} as for traffic (a CAV listed before); behind {of, gap_m}: start
               gap_m (centre to centre, along this route) behind where the named traffic vehicle starts
     traffic:  name, kind (car|truck), route, start_s | meet, speed_mps, desired_speed_mps,
@@ -106,7 +107,7 @@ _SECTIONS: dict[str, dict[str, tuple[str, bool]]] = {
              "behind": (_MAP, False),
              "speed_mps": (_NUM, True),
              "end_s": (_NUM, False), "zone": (_STR, True), "name": (_STR, False), "initial_action": (_STR, False),
-             "length_m": (_NUM, False),
+             "hold_until_s": (_NUM, False), "length_m": (_NUM, False),
              "width_m": (_NUM, False), "height_m": (_NUM, False)},
     "traffic": {"name": (_STR, True), "kind": (_KIND, True), "route": (_STR, True), "start_s": (_NUM, False),
                 "meet": (_MAP, False), "speed_mps": (_NUM, True), "desired_speed_mps": (_NUM, False),

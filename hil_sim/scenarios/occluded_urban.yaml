@@ -4,8 +4,8 @@ description: >
   The ego (CAV 1) drives east along an urban street past a row of parked vehicles. A pedestrian
   stands on the south sidewalk just in front of a parked truck (x 0, 10 m long), hidden from the
   ego by it, and crosses the street, timed to reach the middle of the ego's lane from 1 s before
-  to 1.5 s after the ego. The helper (CAV 2) stands in the oncoming lane east of the truck, waiting at the
-  crossing, and sees the pedestrian. Keeping speed hits the pedestrian in most seeds; stopping
+  to 1.5 s after the ego. The helper (CAV 2) creeps along the oncoming lane east of the truck at 1 m/s,
+  waiting at the crossing, and sees the pedestrian. Keeping speed hits the pedestrian in most seeds; stopping
   short of the crossing until the pedestrian has crossed is safe.
 layout: urban_street
 time_limit_s: 25
@@ -22,7 +22,11 @@ cavs:
     name: helper_oncoming
     route: west
     start_s: [115.0, 125.0]      # x 35 .. 25, facing west
-    speed_mps: 0.0
+    # creeps towards the crossing at walking pace, waiting for the pedestrian, until the ego is
+    # past (its node's commands count from 12 s). Not standing: SPARE (paper eq. 3) never selects
+    # a peer with speed 0, and at 1 m/s for 12 s it stays 10 m short of her crossing point.
+    speed_mps: 1.0
+    hold_until_s: 12.0
     end_s: 290.0
     zone: urban
 parked:

@@ -27,7 +27,8 @@ for stop); capped by the vehicle's limits (max accel 3.0, max brake 8.0 m/s^2); 
 acceleration is limited to 10 m/s^3 (a full brake builds up in 0.8 s); no reversing.
 Hold lines: a_des = min(a_des, a_line) with a_line = -v^2 / (2 gap) when that exceeds 0.6 of the
 comfort decel, else a P law on the speed profile sqrt(2 comfort_decel gap). Below 0.5 m/s with a
-target of 0 it brakes at a_down, so a stop ends at a standstill.
+target of 0 it brakes at a_down, so a stop ends at a standstill; a stop with a given target
+accel brakes at that deceleration all the way to a standstill (no P-law tail).
 
 Lateral: pure pursuit on the route path (shifted by the commanded lane offset, which moves at
 1 m/s toward its target: a lane change takes about 3.5 s) from the rear axle, look-ahead
@@ -36,7 +37,8 @@ rear axle: x' = v cos(psi), y' = v sin(psi), psi' = v tan(delta) / wheelbase, in
 substeps of at most 0.05 s along chords of the constant-curvature arc (exact circles). Reported x, y are the box centre, wheelbase / 2 ahead of the rear
 axle.
 
-After a collision a CAV stops where it is and ignores commands. Reaching its route's end (centre
+A CAV with `hold_until_s` ignores commands before that time and keeps its `initial_action` (a
+helper waiting at a crossing: initial_action stop at speed 0). After a collision a CAV stops where it is and ignores commands. Reaching its route's end (centre
 within 1 m of it) it is finished: it stays where it is and leaves the set of road users.
 """
 
@@ -86,6 +88,7 @@ class CavSpec:
     wheelbase_m: float = 2.8
     zone: Zone = Zone.NONE
     initial_action: Action = Action.KEEP
+    hold_until_s: float = 0.0  # until then the vehicle ignores its node's commands (waits, e.g. at a crossing)
 
 
 _HOLD_ACTIONS = (int(Action.NO_MERGE), int(Action.YIELD))
@@ -222,6 +225,10 @@ class Cavs:
                                    np.where(stop, lim.stop_decel_mps2, lim.comfort_decel_mps2)), lim.max_decel_mps2)
         a_des = np.clip(lim.speed_gain_per_s * (v_ref - v), -a_dn, a_up)
         a_des = np.where((v_ref < 0.1) & (v < 0.5), -a_dn, a_des)  # finish a stop instead of creeping to it
+        # a stop at a commanded deceleration holds it to a standstill: the P law would soften the
+        # last metres (below a_dn m/s it asks for only v m/s^2), and a stop that was planned to
+        # end short of a pedestrian would end in her path
+        a_des = np.where(stop & given, -a_dn, a_des)
         for k in np.nonzero(np.isin(act, _HOLD_ACTIONS))[0]:
             i = live[k]
             zone = self.bank.routes[self.ridx[i]].zone_at(float(self.s_c[i]))

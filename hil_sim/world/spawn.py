@@ -156,7 +156,8 @@ def _cav(c: dict[str, Any], layout: Layout, s0: float, v0: float, rng: np.random
     route = layout.route(c["route"])
     end_s[c["id"]] = float(draw(c.get("end_s", route.length_m), rng))
     return CavSpec(c["id"], c.get("name", f"cav{c['id']}"), c["route"], s0, v0, length, width, height,
-                   WHEELBASE_M["car"], Zone[c["zone"].upper()], Action[c.get("initial_action", "keep").upper()])
+                   WHEELBASE_M["car"], Zone[c["zone"].upper()], Action[c.get("initial_action", "keep").upper()],
+                   float(c.get("hold_until_s", 0.0)))
 
 
 def _meet_start(sc: Scenario, layout: Layout, ego: CavSpec, route_name: str, speed: float, offset_s: float,

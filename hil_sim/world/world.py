@@ -109,8 +109,12 @@ class World:
         return tuple(int(i) for i in self._cavs.ids)
 
     def apply_command(self, cav_id: int, command: CommandLike) -> None:
-        """Hand a command to a CAV's low-level control; it stands until the next one (cav.py)."""
-        self._cavs.apply(self._row[cav_id], command)
+        """Hand a command to a CAV's low-level control; it stands until the next one (cav.py).
+        Before the CAV's `hold_until_s` the command is ignored (it keeps its initial action)."""
+        row = self._row[cav_id]
+        if self.t_s < self._cavs.specs[row].hold_until_s:
+            return
+        self._cavs.apply(row, command)
 
     def step(self, dt_s: float) -> None:
         if not dt_s > 0.0:
