@@ -19,7 +19,7 @@ def babbler_row(m: dict[str, Any]) -> str:
     per_cycle = sum(a["per_cycle"] for a in babblers)
     sent = sum(a.get("sent", 0) for a in babblers)
     slots_missed = sum(a["schedule"].get("deadline_misses", 0) for a in babblers)
-    cycles = max(n["cycles"] for n in d["nodes"].values())
+    cycles = round(d["sim_time_s"] / (d["world_scheduler"]["base_period_ms"] / 1e3))  # the run's periods
     ego = str(d["egos"][0])
     rt = f["runtime"][ego]
     nodes = d["nodes"]
@@ -28,7 +28,8 @@ def babbler_row(m: dict[str, Any]) -> str:
     total_cycles = sum(n["cycles"] + n["deadline_misses"] for n in nodes.values())
     return (f"| {per_cycle} | {sent:,} ({sent / max(cycles, 1):.0f}/cycle, {slots_missed} slots missed) "
             f"| {m['bus_load_mean']:.0f} / {m['bus_load_peak']:.0f} % "
-            f"| {m['deadline_misses']} of {total_cycles} | {_ms(m['cycle_jitter_p99_ms'])} ms "
+            f"| {m['deadline_misses']} of {total_cycles} | {d['world_scheduler']['deadline_misses']} "
+            f"| {_ms(m['cycle_jitter_p99_ms'])} ms "
             f"| {_ms(rt['receive_compute_ms']['p50'])} / {_ms(rt['receive_compute_ms']['p99'])} ms "
             f"| {_ms(rt['cycle_exec_ms']['p50'])} / {_ms(rt['cycle_exec_ms']['p99'])} ms "
             f"| {sum(n['tx']['sent'] for n in nodes.values()):,} / "
@@ -37,9 +38,9 @@ def babbler_row(m: dict[str, Any]) -> str:
 
 
 HEADER = ("| babbler frames/cycle | babbled frames sent | bus load as CAN FD mean / peak | node deadline misses "
-          "| cycle jitter p99 (worst node) | ego receive task p50 / p99 | ego cycle p50 / p99 "
+          "| world misses | cycle jitter p99 (worst node) | ego receive task p50 / p99 | ego cycle p50 / p99 "
           "| nodes' frames sent / peer frames lost (counter gaps) / kernel drops at the nodes | frames refused "
-          "| DS | collisions |\n|---|---|---|---|---|---|---|---|---|---|---|")
+          "| DS | collisions |\n" + "|---" * 12 + "|")
 
 
 def main(argv: list[str]) -> int:
