@@ -1,34 +1,19 @@
 """Rolling bus-time accounting for a running node: load seen and the node's own share, per second.
 
 Every frame the node sees counts, a refused one (a babbler's) too: a flood is bus load. The length
-is exact (stuff bits from the frame's own bits); for CAN FD it comes from `fd_phase_bits`, which
-counts stuff bits without building the frame's bit string, and repeats are served from a cache (in
-a lock-step process every node times the same frame).
+is exact (stuff bits from the frame's own bits): `phase_bits`, which for CAN FD counts stuff bits
+without building the frame's bit string, and serves a frame timed already from a table (in a
+lock-step process every node, and the bus arbiter, times the same frame).
 """
 
 from __future__ import annotations
 
 import collections
-import functools
 from dataclasses import dataclass, field
 
 import can
 
-from firmware_py.can.frame_bits import fd_phase_bits, frame_bits
-
-
-@functools.lru_cache(maxsize=8192)
-def _fd_split(arbitration_id: int, data: bytes, is_extended: bool, brs: bool) -> tuple[int, int]:
-    return fd_phase_bits(arbitration_id, data, is_extended=is_extended, brs=brs)
-
-
-def phase_bits(frame: can.Message) -> tuple[int, int]:
-    """(nominal-rate bits, data-rate bits) of a received frame; ValueError for an illegal one."""
-    if frame.is_fd:
-        return _fd_split(frame.arbitration_id, bytes(frame.data), bool(frame.is_extended_id),
-                         bool(frame.bitrate_switch))
-    fb = frame_bits(frame.arbitration_id, bytes(frame.data), is_extended=frame.is_extended_id, is_fd=False)
-    return fb.arbitration_bits, fb.data_phase_bits
+from firmware_py.can.frame_bits import phase_bits
 
 
 @dataclass
@@ -52,7 +37,8 @@ class RollingBusTime:
 
     def add(self, frame: can.Message, own: bool) -> None:
         try:
-            slow, fast = phase_bits(frame)
+            slow, fast = phase_bits(frame.arbitration_id, frame.data, is_extended=frame.is_extended_id,
+                                    is_fd=frame.is_fd, brs=frame.bitrate_switch)
         except ValueError:  # illegal length: it was rejected anyway; it still took bus time, unknown
             return
         t = slow / self.nominal_bps + fast / self.data_bps

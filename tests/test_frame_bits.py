@@ -29,6 +29,7 @@ from firmware_py.can.frame_bits import (
     crc_bits,
     fd_phase_bits,
     frame_bits,
+    phase_bits,
     frame_time_s,
     no_stuffing_bits,
     worst_case_bits,
@@ -147,11 +148,23 @@ def test_fd_phase_bits_is_the_reference_split(frame: tuple[int, bytes, bool, boo
     assert fd_phase_bits(can_id, data, is_extended=ext, brs=brs) == (ref["nominal"], ref["fast"])
 
 
+@settings(max_examples=300, deadline=None)
+@given(frames())
+def test_phase_bits_is_frame_bits_split_timed_first_or_not(frame: tuple[int, bytes, bool, bool, bool]) -> None:
+    can_id, data, ext, fd, brs = frame
+    first = phase_bits(can_id, data, is_extended=ext, is_fd=fd, brs=brs)  # counted (or found)
+    fb = frame_bits(can_id, data, is_extended=ext, is_fd=fd, brs=brs)
+    assert first == phase_bits(can_id, data, is_extended=ext, is_fd=fd, brs=brs) == (fb.arbitration_bits,
+                                                                                     fb.data_phase_bits)
+
+
 def test_fd_phase_bits_refuses_what_frame_bits_refuses() -> None:
     with pytest.raises(ValueError, match="illegal CAN FD payload length"):
         fd_phase_bits(1, bytes(9), is_extended=True)
     with pytest.raises(ValueError, match="29 bits"):
         fd_phase_bits(0x20000000, b"", is_extended=True)
+    with pytest.raises(ValueError, match="illegal CAN FD payload length"):
+        phase_bits(1, bytes(9), is_extended=True, is_fd=True)
 
 
 # --------------------------------------------------------------- kernel figures

@@ -13,7 +13,8 @@ timed two ways on a node built as in the SIL (SecOC on, deterministic keys, no l
 
 Frames are distinct (payloads, counters, freshness differ), so nothing is served from the
 frame-length cache the way it is when the frame was timed already (`babble_cached`: the same babbled
-frames again, as the second receiver in a lock-step process sees them).
+frames again, as the second receiver in a lock-step process sees them). `babble_logged`: babbled
+frames at a node that writes its candump log (`uncap node` does; the SIL's tap writes the log instead).
 """
 
 from __future__ import annotations
@@ -21,12 +22,15 @@ from __future__ import annotations
 import itertools
 import random
 import statistics
+import tempfile
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import can
 
+from firmware_py.can.candump_log import CandumpWriter
 from firmware_py.can.codec import Codec
 from firmware_py.can.keys import sil_keyring
 from firmware_py.can.messages import Bare, ObjectReport, ReportedObject
@@ -42,7 +46,8 @@ T0_S = 1000.0
 FRAME_DT_S = 0.0005
 
 
-def _node(address: int = 1, room: int | None = None) -> tuple[VehicleNode, can.BusABC, list[can.BusABC]]:
+def _node(address: int = 1, room: int | None = None,
+          log: CandumpWriter | None = None) -> tuple[VehicleNode, can.BusABC, list[can.BusABC]]:
     n = next(_channels)
     v2x_ch, veh_ch = f"bench-rx-v2x-{n}", f"bench-rx-veh-{n}"
     buses = [can.Bus(interface="virtual", channel=v2x_ch), can.Bus(interface="virtual", channel=veh_ch),
@@ -51,7 +56,7 @@ def _node(address: int = 1, room: int | None = None) -> tuple[VehicleNode, can.B
     budget = ({"rx_max_frames_per_cycle": room}
               if room is not None and "rx_max_frames_per_cycle" in NodeConfig.__dataclass_fields__ else {})
     cfg = NodeConfig(address=address, sil_key_seed=0, **budget)
-    node = VehicleNode(cfg, buses[0], buses[1], SimulatedClock(T0_S))
+    node = VehicleNode(cfg, buses[0], buses[1], SimulatedClock(T0_S), log_writer=log)
     return node, buses[2], buses
 
 
@@ -93,8 +98,9 @@ def _copy(frame: can.Message) -> can.Message:
                        is_fd=frame.is_fd, bitrate_switch=frame.bitrate_switch)
 
 
-def _time_handle(frames: list[tuple[can.Message, float]]) -> tuple[float, dict[str, Any]]:
-    node, _, buses = _node()
+def _time_handle(frames: list[tuple[can.Message, float]], log_dir: Path | None = None) -> tuple[float, dict[str, Any]]:
+    log = CandumpWriter(log_dir / "bus.log") if log_dir is not None else None
+    node, _, buses = _node(log=log)
     node.clock.sleep_until(frames[0][1])
     try:
         t0 = time.perf_counter()
@@ -104,6 +110,8 @@ def _time_handle(frames: list[tuple[can.Message, float]]) -> tuple[float, dict[s
         return us, {"rejected": dict(node.rx_rejected), "counts": dict(node.rx_counts)}
     finally:
         node.close()
+        if log is not None:
+            log.close()
         for bus in buses:
             bus.shutdown()
 
@@ -148,10 +156,12 @@ def run(quick: bool = False) -> dict[str, Any]:
     for r in range(rounds):
         # separate frames for the two ways, so neither finds the other's frames in the frame-length cache
         sets, task_sets, bt_sets = frame_sets(n, seed=r), frame_sets(n, seed=1000 + r), frame_sets(n, seed=2000 + r)
-        sets = {"babble": sets["babble"], "babble_cached": sets["babble"], **sets}  # the second time: cached
+        sets = {"babble": sets["babble"], "babble_cached": sets["babble"], **sets,  # the second time: cached
+                "babble_logged": frame_sets(n, seed=3000 + r)["babble"]}
         for kind, frames in sets.items():
             slot = out["kinds"].setdefault(kind, {"handle": [], "receive_task": [], "bus_time_add": []})
-            us, outcome = _time_handle(frames)
+            with tempfile.TemporaryDirectory() as tmp:
+                us, outcome = _time_handle(frames, Path(tmp) if kind == "babble_logged" else None)
             slot["handle"].append(us)
             slot["outcome_last_round"] = outcome
             if kind in task_sets:

@@ -232,9 +232,39 @@ def _frame_bits(arbitration_id: int, data: bytes, is_extended: bool, is_fd: bool
     n = len(data)
     _check(arbitration_id, n, is_extended, is_fd)
     payload = int.from_bytes(data, "big")
-    if is_fd:
-        return _fd_bits(arbitration_id, n, payload, is_extended, bool(brs))
-    return _cc_bits(arbitration_id, n, payload, is_extended)
+    fb = (_fd_bits(arbitration_id, n, payload, is_extended, bool(brs)) if is_fd
+          else _cc_bits(arbitration_id, n, payload, is_extended))
+    _remember((arbitration_id, data, is_extended, is_fd, brs), (fb.arbitration_bits, fb.data_phase_bits))
+    return fb
+
+
+# Rate split of recently timed frames, whichever way they were timed (frame_bits or phase_bits): in a
+# lock-step process the arbiter times a frame in full and the nodes then find its split here.
+_SPLITS: dict[tuple[int, bytes, bool, bool, bool], tuple[int, int]] = {}
+_SPLITS_MAX = 8192
+
+
+def _remember(key: tuple[int, bytes, bool, bool, bool], split: tuple[int, int]) -> None:
+    if len(_SPLITS) >= _SPLITS_MAX:
+        _SPLITS.clear()  # bounded; one clear per 8192 new frames costs less than tracking their age
+    _SPLITS[key] = split
+
+
+def phase_bits(arbitration_id: int, data: bytes | bytearray | memoryview, *, is_extended: bool, is_fd: bool,
+               brs: bool = True) -> tuple[int, int]:
+    """(nominal-rate bits, data-rate bits) of a data frame, exact: what its bus time needs. Served from
+    the frames timed recently; otherwise CAN FD frames are counted by `fd_phase_bits` (no bit string,
+    no CRC) and Classical ones by `frame_bits`. ValueError for an illegal frame."""
+    key = (arbitration_id, bytes(data), bool(is_extended), bool(is_fd), bool(brs))
+    split = _SPLITS.get(key)
+    if split is None:
+        if is_fd:
+            split = fd_phase_bits(arbitration_id, key[1], is_extended=key[2], brs=key[4])
+            _remember(key, split)
+        else:
+            fb = _frame_bits(*key)
+            split = (fb.arbitration_bits, fb.data_phase_bits)
+    return split
 
 
 def _fd_bits(can_id: int, n: int, payload: int, ext: bool, brs: bool) -> FrameBits:
