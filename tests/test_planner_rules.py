@@ -197,14 +197,30 @@ def _walker(s: float, l: float, heading: float, speed: float, ego_speed: float) 
 
 
 def test_a_standing_ego_waits_while_a_pedestrian_crosses_in_front() -> None:
-    # 6 m ahead, 1 m right of the ego's centre line, walking left across its lane at 1.4 m/s
-    crossing = evaluate(_walker(6.0, -1.0, math.pi / 2, 1.4, 0.0))
+    # 10 m ahead, 2.5 m right of the ego's centre line (just off its lane), walking left across it at 1.4 m/s
+    crossing = evaluate(_walker(10.0, -2.5, math.pi / 2, 1.4, 0.0))
     assert Action.KEEP not in crossing.admissible and crossing.label is Action.SLOW_DOWN
     assert "crosses the ego's lane" in crossing.reasons[Action.KEEP]
-    across = evaluate(_walker(6.0, 2.5, math.pi / 2, 1.4, 0.0))  # out of the lane, walking away
+    across = evaluate(_walker(10.0, 2.5, math.pi / 2, 1.4, 0.0))  # out of the lane, walking away
     assert across.label is Action.KEEP
-    waiting = evaluate(_walker(6.0, -4.0, math.pi / 2, 0.0, 0.0))  # on the kerb, standing
+    waiting = evaluate(_walker(10.0, -4.0, math.pi / 2, 0.0, 0.0))  # on the kerb, standing
     assert waiting.label is Action.KEEP
+
+
+def test_a_standing_ego_does_not_move_off_into_what_stands_close_ahead() -> None:
+    close = evaluate(east(Zone.INTERSECTION, 0.0, [(7.0, 0.0, math.pi / 2, 0.0)]))  # a car 2.5 m ahead, across the lane
+    assert Action.GO not in close.admissible and close.label is Action.YIELD
+    assert evaluate(east(Zone.URBAN, 0.0, [(7.0, 0.0, 0.0, 0.0)])).label is Action.SLOW_DOWN  # stays standing
+    assert evaluate(east(Zone.URBAN, 0.0, [(12.0, 0.0, 0.0, 0.0)])).label is Action.KEEP  # 7.5 m: room to move up
+
+
+def test_a_car_waiting_at_its_own_stop_line_is_not_yielded_to() -> None:
+    # standing 5 m left of the conflict point (inside its 6 m radius), facing it: it is not coming
+    # (yielding to it deadlocked the intersection)
+    waiting = evaluate(east(Zone.INTERSECTION, 8.0, [(8.0, 5.0, -math.pi / 2, 0.0)], zone_distance=0.0))
+    assert waiting.label is Action.GO
+    coming = evaluate(east(Zone.INTERSECTION, 8.0, [(8.0, 5.0, -math.pi / 2, 5.0)], zone_distance=0.0))
+    assert coming.label is Action.YIELD
 
 
 def test_a_pedestrian_stepping_out_close_ahead_is_braked_for_as_hard_as_it_takes() -> None:

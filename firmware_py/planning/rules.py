@@ -5,13 +5,14 @@ Rules (paper appendix A, made geometric; thresholds in `RulesConfig`):
 * Merge: only with a clear gap ahead and behind in the target lane. The gap (bumper to bumper)
   must be at least `merge_min_gap_m + merge_time_gap_s * v_follower`: the ego is the follower of a
   vehicle ahead, the vehicle behind follows the ego, so the required gap grows with speed.
-* Intersection: yield when a crossing road user (heading 30-150 degrees off the ego's, or a
+* Intersection: yield when a moving crossing road user (heading 30-150 degrees off the ego's, or a
   pedestrian or cyclist) reaches the conflict point within `yield_time_s`; the conflict point lies
   `intersection_offset_m` past the zone entry (`EgoGoal.zone_distance_m`) on the ego's heading.
 * Time to collision, any zone: the nearest road user ahead in the ego lane, and any road user not
   behind the ego whose constant-velocity closest approach comes within `collision_radius_m`.
   TTC < `ttc_stop_s` (or a very close one ahead while moving) demands a stop; TTC < `ttc_slow_s`
-  (or a close one, or a headway under `min_headway_s`) forbids keeping speed or going.
+  (or a close one, or a headway under `min_headway_s`, or one within `stop_gap_m` of a standing
+  ego) forbids keeping speed or going.
 * Crossing walkers, any zone: a pedestrian or cyclist in, or within `crossing_horizon_s` of
   entering, the ego's lane ahead (corridor of half a lane) while the ego's body would be at that
   point (within `crossing_margin_s`; a standing ego counts as pulling away at `crossing_pullaway_mps`)
@@ -288,6 +289,8 @@ def object_demand(scene: PlanningScene, obj: PerceivedObject, config: RulesConfi
         why = f"object {obj.object_id} ahead: gap {gap:.1f} m, TTC {ttc:.1f} s"
         if ttc < config.ttc_stop_s or (moving and gap < config.stop_gap_m):
             return Longitudinal.STOP, why
+        if not moving and gap < config.stop_gap_m:
+            return Longitudinal.SLOW, why  # standing close behind it: do not move off into it
         if ttc < config.ttc_slow_s or (moving and gap < config.slow_gap_m) or headway < config.min_headway_s:
             return Longitudinal.SLOW, why
     if f.s_m > -config.ego_length_m / 2:  # a road user closing from behind is not the ego's to brake for
@@ -365,9 +368,13 @@ def longitudinal_demand(scene: PlanningScene, config: RulesConfig) -> tuple[Long
 
 
 def crossing_conflict(scene: PlanningScene, config: RulesConfig) -> str | None:
+    """A crossing road user that reaches the conflict point within `yield_time_s`. One standing
+    (below `moving_mps`) does not: a car waiting at its own stop line next to the conflict point
+    is not coming, and yielding to it deadlocked the intersection (it waited for the ego too); one
+    standing in the ego's path is the longitudinal demand's to stop for."""
     point = conflict_point(scene, config)
     for obj in scene.objects:
-        if not is_crossing(scene, obj, config):
+        if not is_crossing(scene, obj, config) or obj.speed_mps < config.moving_mps:
             continue
         t = time_to_point(obj, point, config.conflict_radius_m)
         if t is not None and t < config.yield_time_s:

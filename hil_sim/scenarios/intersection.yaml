@@ -26,7 +26,8 @@ cavs:
     speed_mps: [6.0, 8.0]
     end_s: 200.0
     zone: intersection
-    initial_action: yield        # waits at its stop line (before its node's first command)
+    initial_action: yield        # waits at its stop line until 12 s (its node's commands count from then)
+    hold_until_s: 12.0
 traffic:
   - name: cross_car
     kind: car
