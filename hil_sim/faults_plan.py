@@ -144,13 +144,28 @@ class FaultPlan:
         specs = []
         for text in attackers:
             spec: dict[str, Any] = {}
-            for item in text.split(","):
+            for item in _top_level_items(text):
                 name, sep, value = item.partition("=")
                 if not sep:
                     raise FaultConfigError(f"--attacker {text!r}: NAME=VALUE items, e.g. kind=babbler,per_cycle=200")
-                spec[name.strip()] = yaml.safe_load(value.strip())
+                try:
+                    spec[name.strip()] = yaml.safe_load(value.strip())
+                except yaml.YAMLError:
+                    raise FaultConfigError(f"--attacker {text!r}: {name.strip()}={value.strip()!r} is not a value "
+                                           "(a mapping: bare={x_m: 1, y_m: 2})") from None
             specs.append(spec)
         return cls.from_dict({"rx": faults, "tx": tx, "attackers": specs}, "--faults")
+
+
+def _top_level_items(text: str) -> list[str]:
+    """`kind=spoofer,victim=2,bare={x_m: 1, y_m: 2}` split at the commas outside braces and brackets."""
+    items, depth, start = [], 0, 0
+    for i, c in enumerate(text):
+        depth += (c in "{[") - (c in "}]")
+        if c == "," and depth == 0:
+            items.append(text[start:i])
+            start = i + 1
+    return [*items, text[start:]]
 
 
 def _config(value: Any, where: str) -> FaultConfig | None:

@@ -85,6 +85,8 @@ def test_attack_matching_counts_the_copy_not_its_genuine_original():
 def test_a_bad_fault_key_or_a_kill_of_no_such_node_is_refused_with_its_name(tmp_path):
     out = run_cli("sim", "hw_merge", "--realtime", "--faults", "dorp=0.1")
     assert out.returncode == 2 and "dorp" in out.stderr
+    out = run_cli("sim", "hw_merge", "--realtime", "--attacker", "kind=spoofer,victim=2,mode=x,bare={x_m: 1, y_m: 2}")
+    assert out.returncode == 2 and "spoofer mode 'x'" in out.stderr, out.stderr
     plan = tmp_path / "kill9.yaml"
     plan.write_text("faults:\n  kill:\n    - {node: 9, at_s: 1.0}\n")
     out = run_cli("sim", "hw_merge", "--realtime", "--faults", str(plan), "--out", str(tmp_path / "o"))

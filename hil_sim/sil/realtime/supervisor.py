@@ -56,6 +56,9 @@ def make_spec(scenario: str, method: str, seed: int, out_dir: Path, *, interface
     plan = getattr(options, "faults", None)  # --faults; else the scenario's own `faults:` key, as lock-step
     if plan is None and sc.faults:
         plan = FaultPlan.from_dict(sc.faults, f"{sc.path.name}: faults")
+    if plan is not None and plan.attacker_specs:
+        from firmware_py.can.codec import Codec
+        plan.attackers(Codec())  # a bad attacker is refused here, with its key, not in its process
     for kill in plan.kills if plan is not None else ():
         if kill.node not in cavs:
             raise ValueError(f"faults.kill: node {kill.node} is not a CAV of this run (CAVs: {', '.join(map(str, cavs))})")
