@@ -80,6 +80,8 @@ def fault_figures(spec: RtSpec, nodes: dict[int, dict[str, Any]], attackers: lis
         "rx_rejected_by_reason": dict(sorted(by_reason.items())), "fault_layer_totals": dict(totals),
         "fault_layer": layer, "attackers": entries, "killed": killed,
         "counts_lost_with": sorted(dead), "survivors": {"rx_rejected": sum(by_reason.values()),
+                                                        "fault_frames_dropped": totals["dropped"],
+                                                        "fault_frames_delayed": totals["delayed"],
                                                         "attack_frames_delivered": delivered,
                                                         "attack_frames_accepted": accepted},
         "stale_peers": stale,
