@@ -26,6 +26,7 @@ from hypothesis import strategies as st
 from firmware_py.can.frame_bits import (
     FD_LENGTHS,
     FrameBits,
+    cache_sizes,
     crc_bits,
     fd_phase_bits,
     frame_bits,
@@ -156,6 +157,16 @@ def test_phase_bits_is_frame_bits_split_timed_first_or_not(frame: tuple[int, byt
     fb = frame_bits(can_id, data, is_extended=ext, is_fd=fd, brs=brs)
     assert first == phase_bits(can_id, data, is_extended=ext, is_fd=fd, brs=brs) == (fb.arbitration_bits,
                                                                                      fb.data_phase_bits)
+
+
+def test_the_frame_caches_stay_bounded() -> None:
+    rng = random.Random(5)
+    for i in range(3000):  # more distinct frames and IDs than any cache holds
+        phase_bits(rng.getrandbits(29), rng.randbytes(24), is_extended=True, is_fd=True)
+        frame_bits(rng.getrandbits(11), rng.randbytes(8), is_extended=False, is_fd=i % 2 == 0)
+    sizes = cache_sizes()
+    assert sizes["splits"] <= 2048 and sizes["fd_head"] <= 1024 and sizes["frame_bits"] <= 8192
+    assert sizes["splits"] == 2048  # full: the oldest went out first
 
 
 def test_fd_phase_bits_refuses_what_frame_bits_refuses() -> None:

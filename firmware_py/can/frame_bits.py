@@ -240,14 +240,30 @@ def _frame_bits(arbitration_id: int, data: bytes, is_extended: bool, is_fd: bool
 
 # Rate split of recently timed frames, whichever way they were timed (frame_bits or phase_bits): in a
 # lock-step process the arbiter times a frame in full and the nodes then find its split here.
+# 2048: a lock-step cycle's frames (64 CAVs and a babbler: under 1,000) for two cycles; oldest out first.
 _SPLITS: dict[tuple[int, bytes, bool, bool, bool], tuple[int, int]] = {}
-_SPLITS_MAX = 8192
+_SPLITS_MAX = 2048
 
 
 def _remember(key: tuple[int, bytes, bool, bool, bool], split: tuple[int, int]) -> None:
     if len(_SPLITS) >= _SPLITS_MAX:
-        _SPLITS.clear()  # bounded; one clear per 8192 new frames costs less than tracking their age
+        try:
+            del _SPLITS[next(iter(_SPLITS))]  # dicts keep insertion order: the oldest
+        except (StopIteration, KeyError, RuntimeError):  # another thread got there first
+            pass
     _SPLITS[key] = split
+
+
+def clear_caches() -> None:
+    """Forget every frame timed so far (the caches are bounded; this is for measuring memory without them)."""
+    _SPLITS.clear()
+    _frame_bits.cache_clear()
+    _fd_head.cache_clear()
+
+
+def cache_sizes() -> dict[str, int]:
+    return {"splits": len(_SPLITS), "frame_bits": _frame_bits.cache_info().currsize,
+            "fd_head": _fd_head.cache_info().currsize}
 
 
 def phase_bits(arbitration_id: int, data: bytes | bytearray | memoryview, *, is_extended: bool, is_fd: bool,
@@ -311,7 +327,7 @@ def fd_phase_bits(arbitration_id: int, data: bytes | bytearray | memoryview, *, 
     return (slow, fast) if brs else (slow + fast, 0)
 
 
-@functools.lru_cache(maxsize=4096)
+@functools.lru_cache(maxsize=1024)
 def _fd_head(can_id: int, n: int, ext: bool, brs: bool) -> tuple[int, int, int]:
     """Everything of an FD frame's length but the data bytes' stuff bits: (nominal bits, data-rate bits
     before those, stuffer state after the DLC). One value per ID and length: a bus has few of them."""

@@ -44,6 +44,7 @@ import can
 
 from firmware_py.can.codec import Codec
 from firmware_py.can.counters import CounterTracker
+from firmware_py.can.frame_bits import clear_caches as clear_frame_caches
 from firmware_py.can.keys import sil_keyring
 from firmware_py.can.rejection import Rejection, RejectReason
 from firmware_py.can.secoc import Authenticator, SecOCError, Verifier
@@ -207,6 +208,7 @@ class FuzzRun:
             self.n_crashes += 1
             self._record(self.crashes, raw, "".join(traceback.format_exception_only(exc)).strip())
         if self.target.inputs == self.total and tracemalloc.is_tracing():
+            clear_frame_caches()  # bounded by construction (tests/test_frame_bits.py); not state that grows
             gc.collect()
             snap = tracemalloc.take_snapshot().filter_traces(
                 [tracemalloc.Filter(True, pattern) for pattern in _TRACED])
