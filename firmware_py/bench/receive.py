@@ -154,9 +154,9 @@ def run(quick: bool = False) -> dict[str, Any]:
     n, rounds = (300, 3) if quick else (2000, 5)
     out: dict[str, Any] = {"frames_per_round": n, "rounds": rounds, "kinds": {}}
     for r in range(rounds):
-        # separate frames for the two ways, so neither finds the other's frames in the frame-length cache
+        # separate frames for each way of timing, so none finds another's frames in the frame-length cache
         sets, task_sets, bt_sets = frame_sets(n, seed=r), frame_sets(n, seed=1000 + r), frame_sets(n, seed=2000 + r)
-        sets = {"babble": sets["babble"], "babble_cached": sets["babble"], **sets,  # the second time: cached
+        sets = {"babble": sets["babble"], "babble_cached": sets["babble"], **sets,  # right after: cached
                 "babble_logged": frame_sets(n, seed=3000 + r)["babble"]}
         for kind, frames in sets.items():
             slot = out["kinds"].setdefault(kind, {"handle": [], "receive_task": [], "bus_time_add": []})
@@ -164,10 +164,11 @@ def run(quick: bool = False) -> dict[str, Any]:
                 us, outcome = _time_handle(frames, Path(tmp) if kind == "babble_logged" else None)
             slot["handle"].append(us)
             slot["outcome_last_round"] = outcome
-            if kind in task_sets:
-                us, slot["receive_task_outcome_last_round"] = _time_task(task_sets[kind])
-                slot["receive_task"].append(us)
-                slot["bus_time_add"].append(_time_bus_time(bt_sets[kind]))
+        for kind, frames in task_sets.items():
+            slot = out["kinds"][kind]
+            us, slot["receive_task_outcome_last_round"] = _time_task(frames)
+            slot["receive_task"].append(us)
+            slot["bus_time_add"].append(_time_bus_time(bt_sets[kind]))
     for kind, slot in out["kinds"].items():
         for way in ("handle", "receive_task", "bus_time_add"):
             slot[way] = _summary(slot[way]) if slot[way] else None
