@@ -36,9 +36,9 @@ def _netns_works() -> bool:
     return subprocess.run(["unshare", "--net", "true"], capture_output=True, check=False).returncode == 0
 
 
-def _check_run(out: Path, cavs: set[int]) -> dict:
+def _check_run(out: Path, cavs: set[int], faults: str = "none") -> dict:
     metrics = json.loads((out / "metrics.json").read_text())
-    assert set(ALL_KEYS + FAULT_KEYS) <= set(metrics) and metrics["faults"] == "none"
+    assert set(ALL_KEYS + FAULT_KEYS) <= set(metrics) and metrics["faults"] == faults
     assert isinstance(metrics["deadline_misses"], int) and metrics["deadline_misses"] >= 0
     assert isinstance(metrics["cycle_jitter_p99_ms"], float) and metrics["cycle_jitter_p99_ms"] > 0.0
     assert metrics["planner_latency_p50_ms"] is not None and metrics["frames_sent"] > 0
@@ -128,9 +128,14 @@ def test_three_node_processes_on_vcan0_write_deadline_statistics(tmp_path):
     out = tmp_path / "rt"
     proc = subprocess.run([sys.executable, "-m", "firmware_py.cli", "sim", "fleet", "--realtime", "--bus", "socketcan",
                            "--planner", "rules", "--param", "n_cavs=3", "--param", "n_traffic=4", "--duration", "3",
-                           "--out", str(out)], cwd=REPO, capture_output=True, text=True, timeout=540, check=False)
+                           "--faults", "drop=10%", "--attacker", "kind=babbler,per_cycle=5", "--out", str(out)],
+                          cwd=REPO, capture_output=True, text=True, timeout=540, check=False)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    _check_run(out, {1, 2, 3})
+    metrics = _check_run(out, {1, 2, 3}, faults="drop=10%+babbler")
+    # the fault layer in each node process and a babbler process of its own, on vcan0 too
+    (babbler,) = metrics["details"]["faults"]["attackers"]
+    assert metrics["fault_frames_dropped"] > 0 and babbler["sent"] > 0
+    assert metrics["details"]["faults"]["rx_rejected_by_reason"]["unknown_id"] > 0
     assert json.loads((out / "run.json").read_text())["bus_map"]["veh3"] == "vcan3"
     # Nothing printed: pytest's capture file is an unlinked file on the VM's 9p root, and
     # truncating it once something was written there fails with ENOENT (seen in the VM).
