@@ -44,6 +44,7 @@ a stuff bit that follows BRS) at the data rate.
 
 from __future__ import annotations
 
+import collections
 import functools
 from dataclasses import dataclass
 
@@ -241,15 +242,15 @@ def _frame_bits(arbitration_id: int, data: bytes, is_extended: bool, is_fd: bool
 # Rate split of recently timed frames, whichever way they were timed (frame_bits or phase_bits): in a
 # lock-step process the arbiter times a frame in full and the nodes then find its split here.
 # 2048: a lock-step cycle's frames (64 CAVs and a babbler: under 1,000) for two cycles; oldest out first.
-_SPLITS: dict[tuple[int, bytes, bool, bool, bool], tuple[int, int]] = {}
+_SPLITS: collections.OrderedDict[tuple[int, bytes, bool, bool, bool], tuple[int, int]] = collections.OrderedDict()
 _SPLITS_MAX = 2048
 
 
 def _remember(key: tuple[int, bytes, bool, bool, bool], split: tuple[int, int]) -> None:
     if len(_SPLITS) >= _SPLITS_MAX:
         try:
-            del _SPLITS[next(iter(_SPLITS))]  # dicts keep insertion order: the oldest
-        except (StopIteration, KeyError, RuntimeError):  # another thread got there first
+            _SPLITS.popitem(last=False)  # the oldest (a plain dict's first key is O(n) to find after deletes)
+        except KeyError:  # another thread emptied it first
             pass
     _SPLITS[key] = split
 
