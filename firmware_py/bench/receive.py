@@ -1,8 +1,8 @@
 """Receive-path cost: microseconds a node spends on one received cooperation frame, by kind of frame.
 
 Kinds: `babble` (a babbling node's 64-byte frame with ID 0x0 and a random payload), `peer_bare` (a
-genuine, authenticated BARE of a peer: accepted), `report_for_other` (a genuine OBJECT_REPORT from one
-peer to another: not for this node), `bad_mac` (a spoofed BARE, fresh freshness, wrong MAC). Each is
+genuine, authenticated BARE of a peer: accepted), `report_for_us` (a genuine OBJECT_REPORT for this
+node: accepted), `report_for_other` (the same from one peer to another: not for this node), `bad_mac` (a spoofed BARE, fresh freshness, wrong MAC). Each is
 timed two ways on a node built as in the SIL (SecOC on, deterministic keys, no log writer):
 
 * `handle`: `VehicleNode._handle` per frame (the node's own work: checks, bus time, SecOC, codec);
@@ -19,6 +19,7 @@ frames at a node that writes its candump log (`uncap node` does; the SIL's tap w
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import random
 import statistics
@@ -89,7 +90,8 @@ def frame_sets(n: int, seed: int) -> dict[str, list[tuple[can.Message, float]]]:
     bare = lambda i: Bare(source=2, x_m=-200.0 + 0.01 * (i % 1000), y_m=240.0, speed_mps=12.0, counter=i % 256)
     report = lambda i: ObjectReport(source=2, destination=3, tick=i % 256, objects=(_obj(i), _obj(i + 1)),
                                     counter=i % 256)
-    return {"babble": _babble(n, seed), "peer_bare": _signed(bare, n, seed),
+    for_us = lambda i: dataclasses.replace(report(i), destination=1)
+    return {"babble": _babble(n, seed), "peer_bare": _signed(bare, n, seed), "report_for_us": _signed(for_us, n, seed),
             "report_for_other": _signed(report, n, seed), "bad_mac": _signed(bare, n, seed, flip=True)}
 
 
