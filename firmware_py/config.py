@@ -41,7 +41,7 @@ class NodeConfig:
     # frames the receive task verifies and decodes per cycle, after the acceptance filter (a CAN
     # controller's FIFO behind its ID filter), vehicle bus first; the rest are dropped unread and
     # counted (rx_rejected "rx_overflow"). 256: above the busiest cycle of a 64-CAV lock-step fleet
-    # (205 frames a node takes; 48 at 16 CAVs), and 256 handled frames (20-45 us each here) are about
+    # (205 frames a node takes; 48 at 16 CAVs), and 256 handled frames (20-37 us each here) are about
     # the receive task's 10 ms budget.
     rx_max_frames_per_cycle: int = 256
     nominal_bitrate: int = 500_000
