@@ -24,6 +24,7 @@ from firmware_py.planning.geometry import to_ego_frame
 @dataclass(frozen=True, slots=True)
 class PathCrossing:
     s_m: float  # where, along the ego heading from its centre, the road user is in the corridor
+    front_gap_m: float  # from the ego's front to the near side of the road user there
     t_in_s: float  # when it enters the corridor (0: already inside)
     t_out_s: float  # when it has left it (inf: it stays)
     t_front_s: float  # when the ego's front reaches the crossing point
@@ -55,4 +56,4 @@ def path_crossing(ego: EgoState, obj: PerceivedObject, half_width_m: float, ego_
     if front_gap <= 0.0:
         return None  # beside or behind the ego's front: not a crossing ahead
     v = max(ego.speed_mps, pullaway_mps)
-    return PathCrossing(s, t_in, t_out, front_gap / v, (s + half_obj + ego_length_m / 2) / v)
+    return PathCrossing(s, front_gap, t_in, t_out, front_gap / v, (s + half_obj + ego_length_m / 2) / v)

@@ -108,7 +108,7 @@ class RulesConfig:
     merge_commit_max_speed_mps: float = 30.0
     stop_margin_m: float = 1.0  # a stop ends at least this far short of the conflict
     escalate_decel_mps2: float = 4.0  # a slow demand whose stop needs more than a normal stop (ActionTargets) is a stop demand
-    braking: BrakingModel = BrakingModel()
+    braking: BrakingModel = field(default_factory=BrakingModel)
     crossing_horizon_s: float = 4.0  # a walker entering the ego's lane later than this is not yet a conflict
     crossing_margin_s: float = 1.0  # the ego passes a walker's crossing point at least this long before or after her
     crossing_pullaway_mps: float = 2.0  # a standing ego's arrival time at a crossing is taken at this speed
@@ -332,10 +332,10 @@ def walker_crossing(scene: PlanningScene, obj: PerceivedObject,
                       config.crossing_horizon_s)
     if c is None or not c.conflicts(config.crossing_margin_s):
         return None
-    front_gap = c.t_front_s * max(scene.ego.speed_mps, config.crossing_pullaway_mps)
-    return (f"object {obj.object_id} crosses the ego's lane {front_gap:.1f} m ahead of its front "
-            f"(in the lane {c.t_in_s:.1f}-{c.t_out_s:.1f} s, the ego there {c.t_front_s:.1f}-{c.t_clear_s:.1f} s)",
-            (front_gap - config.stop_margin_m, max(scene.ego.speed_mps, 0.0)))
+    front_gap = c.front_gap_m
+    why = (f"object {obj.object_id} crosses the ego's lane {front_gap:.1f} m ahead of its front "
+           f"(in the lane {c.t_in_s:.1f}-{c.t_out_s:.1f} s, the ego there {c.t_front_s:.1f}-{c.t_clear_s:.1f} s)")
+    return why, (front_gap - config.stop_margin_m, max(scene.ego.speed_mps, 0.0))
 
 
 def longitudinal_demand(scene: PlanningScene, config: RulesConfig) -> tuple[Longitudinal, str, float]:
