@@ -58,3 +58,17 @@ def test_busload_reports_mean_peak_and_bits_per_message(codec, tmp_path):
 def test_busload_of_a_missing_file_fails(tmp_path):
     out = run_cli("busload", str(tmp_path / "missing.log"))
     assert out.returncode != 0 and "missing.log" in out.stderr
+
+
+def test_decode_of_a_two_vehicle_sil_log_rejects_nothing(tmp_path):
+    # each vehicle bus (veh1, veh2) carries its own EGO_STATE stream under the same ID: one rolling
+    # counter tracker for the whole log took every other vehicle's frame for a repeat (750 of 2,796)
+    from hil_sim.sil.runner import SimOptions, run_sim
+
+    run_sim("occluded_urban", "uncap", 0, tmp_path / "run", SimOptions(planner="rules"), max_cycles=30)
+    out = run_cli("decode", str(tmp_path / "run" / "bus.log"))
+    assert out.returncode == 0, out.stderr
+    last = out.stdout.splitlines()[-1]
+    frames = int(last.split()[1])
+    assert frames > 200 and last.endswith("rejected: 0"), last
+    assert " veh2 EGO_STATE" in out.stdout and " veh1 EGO_STATE" in out.stdout
