@@ -338,12 +338,11 @@ class FaultyBus(can.BusABC):
 
     def _pull(self, timeout: float | None) -> None:
         assert self.rx is not None
-        t = self.now()
         first = True
         while (msg := self.inner.recv(timeout if first else 0.0)) is not None:
-            self.rx.push(msg, t)
+            self.rx.push(msg, self.now())  # stamped when it came, not when a blocking wait began
             first = False
-        self._out.extend(self.rx.pop_due(t))
+        self._out.extend(self.rx.pop_due(self.now()))
 
     def stats(self) -> dict[str, Any]:
         return {"rx": self.rx.flush_stats().as_dict() if self.rx else None,

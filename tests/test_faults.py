@@ -418,3 +418,33 @@ def test_fault_plan_from_yaml_builds_buses_and_attackers(tmp_path):
     bare_key = CODEC.dbc_message(Bare).frame_id & MESSAGE_KEY_MASK
     assert FaultPlan.from_dict({"attackers": [{"kind": "replayer", "message_keys": [bare_key]}]}).attackers(
         Codec())[0].message_keys == {bare_key}
+
+
+def test_a_frame_that_comes_during_a_blocking_wait_is_delayed_from_when_it_came():
+    # real time reads with a blocking wait; the frame's delay must count from its arrival, not
+    # from when the wait began. The clock is a variable the sending thread moves (deterministic).
+    import threading
+
+    clock = {"t": 0.0}
+    channel = f"wait-{id(clock)}"
+    sender, inner = can.Bus(interface="virtual", channel=channel), can.Bus(interface="virtual", channel=channel)
+    bus = FaultyBus(inner, "delay=1.0", now=lambda: clock["t"])
+
+    def send_later() -> None:
+        clock["t"] = 5.0  # the frame comes 5 s into the wait
+        sender.send(can.Message(arbitration_id=0x123, data=b"\x01", is_extended_id=False))
+
+    timer = threading.Timer(0.05, send_later)
+    timer.start()
+    try:
+        assert bus.recv(timeout=2.0) is None  # it came, but its 1 s delay runs from 5.0
+        clock["t"] = 5.5
+        assert bus.recv(timeout=0.0) is None  # stamped at the wait's start (0.0) it would be out now
+        clock["t"] = 6.0
+        got = bus.recv(timeout=0.0)
+        assert got is not None and got.arbitration_id == 0x123
+    finally:
+        timer.join()
+        bus.shutdown()
+        sender.shutdown()
+        inner.shutdown()
