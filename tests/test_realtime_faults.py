@@ -120,8 +120,9 @@ def test_half_the_frames_dropped_in_real_time(tmp_path):
     assert 0.3 * seen < drop["fault_frames_dropped"] < 0.7 * seen, (drop["fault_frames_dropped"], seen)
     for s in layer.values():  # what the layer let through is what the node read of the cooperation bus
         assert s["rx"]["released"] + s["pending"] == s["rx"]["seen"] - s["rx"]["dropped"]
-    # half of `seen` is gone; two real-time runs differ by a few cycles' frames on a loaded machine
-    assert _frames_read(drop) < _frames_read(base) - 0.2 * seen
+    # half of `seen` is gone. Per cycle run: two real-time runs differ by a few cycles on a loaded machine
+    cycles = {name: sum(n["cycles"] for n in m["details"]["nodes"].values()) for name, m in (("base", base), ("drop", drop))}
+    assert _frames_read(drop) / cycles["drop"] < (_frames_read(base) - 0.2 * seen) / cycles["base"]
     assert drop["deadline_misses"] >= 0 and drop["stale_peer_max_age_periods"] in (None, *range(11))
 
 

@@ -46,6 +46,12 @@ class RealtimeFaultyBus(FaultyBus):
         with self._lock:
             super().send(msg, timeout)
 
+    def stats(self) -> dict[str, Any]:
+        # one consistent snapshot: the Notifier thread may be moving a frame from the socket
+        # into the layer (seen + 1, pending + 1) between the counters and the queue lengths
+        with self._lock:
+            return super().stats()
+
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         with self._lock:
             self._flush_tx()
