@@ -1,7 +1,7 @@
 """A pedestrian or cyclist crossing the ego's path: where and when it is inside the ego's
 corridor, against when the ego's body would be there.
 
-The closest approach of the two centres (rules.object_demand) sees a crossing walker only while
+The closest approach of the two centres (longitudinal.object_demand) sees a crossing walker only while
 the ego drives at her; a standing ego has no closest approach to speak of, so a stopped ego moved
 off again while she was still in front of it. This check asks the question a driver asks: is she
 in, or about to enter, my lane ahead, at a time my car would be where she is?

@@ -50,34 +50,24 @@ action.
 from __future__ import annotations
 
 import dataclasses
-import enum
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from firmware_py.can.messages import CLASSES, Action, DecisionSource, LaneChange, Zone
+from firmware_py.can.messages import Action, DecisionSource, LaneChange, Zone
 from firmware_py.perception.objects import PerceivedObject
 from firmware_py.planning.actions import ActionTargets, action_set
 from firmware_py.planning.braking import BrakingModel
-from firmware_py.planning.crossing_path import path_crossing
-from firmware_py.planning.geometry import (
-    closest_approach,
-    lane_offset,
-    time_to_point,
-    to_ego_frame,
+from firmware_py.planning.geometry import lane_offset, time_to_point, to_ego_frame
+from firmware_py.planning.longitudinal import (
+    VULNERABLE,
+    Longitudinal,
+    longitudinal_demand,
 )
 from firmware_py.planning.merge_progress import MergeProgress
 from firmware_py.planning.scene import PlanningScene, from_cycle
 from firmware_py.stages import CycleInputs, Decision
-
-_VULNERABLE = {CLASSES.index("pedestrian"), CLASSES.index("cyclist")}
-
-
-class Longitudinal(enum.IntEnum):
-    FREE = 0
-    SLOW = 1  # keeping speed or going is out
-    STOP = 2  # only stopping (or yielding) is in
 
 
 @dataclass(frozen=True, slots=True)
@@ -155,7 +145,7 @@ def conflict_point(scene: PlanningScene, config: RulesConfig) -> tuple[float, fl
 
 
 def is_crossing(scene: PlanningScene, obj: PerceivedObject, config: RulesConfig) -> bool:
-    if obj.top_class in _VULNERABLE:
+    if obj.top_class in VULNERABLE:
         return True
     off = abs(math.degrees(to_ego_frame(scene.ego, obj).heading_diff_rad))
     return config.crossing_min_deg <= off <= config.crossing_max_deg
@@ -273,98 +263,6 @@ def merge_arrival_problem(scene: PlanningScene, config: RulesConfig, ignore_behi
             return (f"object {obj.object_id} reaches the merge point in {t_obj:.1f} s, the ego in {t_ego:.1f} s "
                     f"(< {margin:.1f} s apart)")
     return None
-
-
-def object_demand(scene: PlanningScene, obj: PerceivedObject, config: RulesConfig) -> tuple[Longitudinal, str]:
-    """What one road user alone demands of the ego's speed (time to collision, gap, headway)."""
-    ego = scene.ego
-    v = max(ego.speed_mps, 0.0)
-    moving = v >= config.moving_mps
-    f = to_ego_frame(ego, obj)
-    if f.s_m > 0 and lane_offset(f.l_m, config.lane_width_m) == 0:
-        gap = f.s_m - (obj.length_m + config.ego_length_m) / 2
-        closing = v - f.vs_mps
-        ttc = gap / closing if closing > 1e-6 else math.inf
-        headway = gap / v if moving else math.inf
-        why = f"object {obj.object_id} ahead: gap {gap:.1f} m, TTC {ttc:.1f} s"
-        if ttc < config.ttc_stop_s or (moving and gap < config.stop_gap_m):
-            return Longitudinal.STOP, why
-        if not moving and gap < config.stop_gap_m:
-            return Longitudinal.SLOW, why  # standing close behind it: do not move off into it
-        if ttc < config.ttc_slow_s or (moving and gap < config.slow_gap_m) or headway < config.min_headway_s:
-            return Longitudinal.SLOW, why
-    if f.s_m > -config.ego_length_m / 2:  # a road user closing from behind is not the ego's to brake for
-        t, d = closest_approach(ego, obj)
-        if d < config.collision_radius_m and t < config.ttc_slow_s:
-            why = f"object {obj.object_id}: closest approach {d:.1f} m in {t:.1f} s"
-            return (Longitudinal.STOP if t < config.ttc_stop_s else Longitudinal.SLOW), why
-    return Longitudinal.FREE, ""
-
-
-def stop_room_m(scene: PlanningScene, obj: PerceivedObject, config: RulesConfig) -> tuple[float, float] | None:
-    """(room, closing speed): how far the ego's front may still close in on `obj` before the
-    conflict, less the stop margin, and at what speed it closes (None when there is no conflict
-    ahead to brake for). For a road user ahead in the lane, the bumper gap at the closing speed (a
-    lead that drives on at its speed needs only that speed difference braked away); for one whose
-    closest approach comes within the collision radius, where the ego's centre is then, less half
-    of both bodies, at the ego's speed."""
-    ego = scene.ego
-    v = max(ego.speed_mps, 0.0)
-    f = to_ego_frame(ego, obj)
-    if f.s_m > 0 and lane_offset(f.l_m, config.lane_width_m) == 0:
-        gap = f.s_m - (obj.length_m + config.ego_length_m) / 2
-        return gap - config.stop_margin_m, max(v - max(f.vs_mps, 0.0), 0.0)
-    if f.s_m > -config.ego_length_m / 2:
-        t, d = closest_approach(ego, obj)
-        if d < config.collision_radius_m:
-            half_bodies = (config.ego_length_m + max(obj.length_m, obj.width_m)) / 2
-            return v * t - half_bodies - config.stop_margin_m, v
-    return None
-
-
-def walker_crossing(scene: PlanningScene, obj: PerceivedObject,
-                    config: RulesConfig) -> tuple[str, tuple[float, float]] | None:
-    """A pedestrian or cyclist about to be in the ego's lane where the ego would be (why, and the
-    stopping room short of her crossing point, at the ego's speed), or None."""
-    if obj.top_class not in _VULNERABLE:
-        return None
-    c = path_crossing(scene.ego, obj, config.lane_width_m / 2, config.ego_length_m, config.crossing_pullaway_mps,
-                      config.crossing_horizon_s)
-    if c is None or not c.conflicts(config.crossing_margin_s):
-        return None
-    front_gap = c.front_gap_m
-    why = (f"object {obj.object_id} crosses the ego's lane {front_gap:.1f} m ahead of its front "
-           f"(in the lane {c.t_in_s:.1f}-{c.t_out_s:.1f} s, the ego there {c.t_front_s:.1f}-{c.t_clear_s:.1f} s)")
-    return why, (front_gap - config.stop_margin_m, max(scene.ego.speed_mps, 0.0))
-
-
-def longitudinal_demand(scene: PlanningScene, config: RulesConfig) -> tuple[Longitudinal, str, float]:
-    """The strictest demand of any road user, why, and the braking a stop demand needs."""
-    worst, why, brake = Longitudinal.FREE, "", 0.0
-    for obj in scene.objects:
-        demand, reason = object_demand(scene, obj, config)
-        rooms = [stop_room_m(scene, obj, config)] if demand is not Longitudinal.FREE else []
-        walker = walker_crossing(scene, obj, config)
-        if walker is not None:
-            rooms.append(walker[1])
-            if demand is Longitudinal.FREE:
-                demand, reason = Longitudinal.SLOW, walker[0]
-        if demand is Longitudinal.FREE:
-            continue
-        need: float | None = 0.0
-        for room in rooms:
-            if room is not None:
-                n = config.braking.decel_to_stop_within(room[1], room[0])
-                need = None if need is None or n is None else max(need, n)
-        if demand is Longitudinal.SLOW and (need is None or need > config.escalate_decel_mps2):
-            demand = Longitudinal.STOP
-            reason += "; braking it away in time needs " + (
-                "more than the vehicle can brake" if need is None else f"{need:.1f} m/s^2")
-        if demand is Longitudinal.STOP:
-            brake = max(brake, config.braking.max_decel_mps2 if need is None else need)
-        if demand > worst:
-            worst, why = demand, reason
-    return worst, why, brake
 
 
 def crossing_conflict(scene: PlanningScene, config: RulesConfig) -> str | None:

@@ -32,13 +32,12 @@ from firmware_py.planning.geometry import (
     time_to_point,
     to_ego_frame,
 )
+from firmware_py.planning.longitudinal import Longitudinal, object_demand
 from firmware_py.planning.rules import (
     DEFAULT_RULES,
-    Longitudinal,
     RulesConfig,
     conflict_point,
     is_crossing,
-    object_demand,
 )
 from firmware_py.planning.scene import PlanningScene
 
@@ -122,7 +121,7 @@ def _notes(scene: PlanningScene, obj: PerceivedObject, config: SemanticConfig, r
             t = time_to_point(obj, (cx, cy), rules.conflict_radius_m)
             if t is not None and 0.0 < t < rules.yield_time_s:
                 notes.append(f"{this} is crossing and will reach the intersection soon")
-    if object_demand(scene, obj, rules)[0] is Longitudinal.STOP:
+    if object_demand(scene, obj, rules).level is Longitudinal.STOP:
         notes.append("Possible imminent collision")
     return tuple(notes)
 
