@@ -49,28 +49,22 @@ def describe(msg: Any) -> str:
 
 def run(args: argparse.Namespace) -> int:
     dbcs = args.dbc or [V2X_DBC, VEHICLE_DBC]
-
-    def new_codec() -> Codec:
-        return Codec(dbcs[0], dbcs[1] if len(dbcs) > 1 else VEHICLE_DBC,
-                     counters=None if args.no_counter_check else CounterTracker())
-
     try:
-        new_codec()
+        codec = Codec(dbcs[0], dbcs[1] if len(dbcs) > 1 else VEHICLE_DBC)
     except DbcError as exc:
         print(f"uncap decode: {exc}", file=sys.stderr)
         return 2
-    # one codec, so one rolling-counter tracker, per bus: each vehicle bus (veh1, veh2, ...)
-    # carries its own EGO_STATE stream under the same ID, which one tracker would see as repeats
-    codecs: dict[str, Codec] = {}
+    # a rolling-counter tracker per bus: each vehicle bus (veh1, veh2, ...) carries its own
+    # EGO_STATE stream under the same ID, which one tracker would see as repeats
+    trackers: dict[str, CounterTracker] = {}
     stats = LogStats()
     decoded = rejected = 0
     out = sys.stdout
     try:
         for frame in read_candump(args.log, stats):
-            channel = str(frame.channel)
-            if channel not in codecs:
-                codecs[channel] = new_codec()
-            result = codecs[channel].decode_frame(frame)
+            if not args.no_counter_check:
+                codec.counters = trackers.setdefault(str(frame.channel), CounterTracker())
+            result = codec.decode_frame(frame)
             if isinstance(result, Rejection):
                 rejected += 1
                 out.write(f"({frame.timestamp:.6f}) {frame.channel} {result}\n")
