@@ -347,7 +347,9 @@ class FaultyBus(can.BusABC):
     def stats(self) -> dict[str, Any]:
         return {"rx": self.rx.flush_stats().as_dict() if self.rx else None,
                 "tx": self.tx.flush_stats().as_dict() if self.tx else None,
-                "pending": (self.rx.pending if self.rx else 0) + (self.tx.pending if self.tx else 0) + len(self._out)}
+                # held by the layer (not released yet), and released but not read by the node yet
+                "pending": (self.rx.pending if self.rx else 0) + (self.tx.pending if self.tx else 0),
+                "unread": len(self._out)}
 
     def shutdown(self) -> None:
         super().shutdown()

@@ -448,3 +448,23 @@ def test_a_frame_that_comes_during_a_blocking_wait_is_delayed_from_when_it_came(
         bus.shutdown()
         sender.shutdown()
         inner.shutdown()
+
+
+def test_a_released_frame_the_node_has_not_read_yet_is_unread_not_pending():
+    # stats at the end of a run: a frame out of the layer but not read yet was counted as both
+    # released and pending, so released + pending exceeded what the layer saw less what it dropped
+    channel = f"unread-{id(object())}"
+    sender, inner = can.Bus(interface="virtual", channel=channel), can.Bus(interface="virtual", channel=channel)
+    bus = FaultyBus(inner, "delay=0.5")  # time from tick()
+    try:
+        sender.send(can.Message(arbitration_id=0x1, data=b"\x01", is_extended_id=False))
+        sender.send(can.Message(arbitration_id=0x2, data=b"\x02", is_extended_id=False))
+        bus.tick(0.0)  # both held for 0.5 s
+        bus.tick(0.6)  # both released into the layer's output, neither read
+        assert bus.recv(timeout=0.0) is not None  # one read
+        st = bus.stats()
+        assert st["rx"]["seen"] == 2 and st["rx"]["released"] == 2 and st["pending"] == 0 and st["unread"] == 1
+        assert st["rx"]["released"] + st["pending"] == st["rx"]["seen"] - st["rx"]["dropped"]
+    finally:
+        bus.shutdown()
+        sender.shutdown()

@@ -118,7 +118,7 @@ def test_half_the_frames_dropped_in_real_time(tmp_path):
     seen = sum(s["rx"]["seen"] for s in layer.values())
     assert drop["fault_frames_dropped"] == sum(s["rx"]["dropped"] for s in layer.values())
     assert 0.3 * seen < drop["fault_frames_dropped"] < 0.7 * seen, (drop["fault_frames_dropped"], seen)
-    for s in layer.values():  # what the layer let through is what the node read of the cooperation bus
+    for s in layer.values():  # every frame the layer saw was dropped, released or is still held
         assert s["rx"]["released"] + s["pending"] == s["rx"]["seen"] - s["rx"]["dropped"]
     # half of `seen` is gone. Per cycle run: two real-time runs differ by a few cycles on a loaded machine
     cycles = {name: sum(n["cycles"] for n in m["details"]["nodes"].values()) for name, m in (("base", base), ("drop", drop))}
